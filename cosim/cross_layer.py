@@ -39,6 +39,9 @@ import numpy as np
 from .double_price import flow_price_update, link_price_update, margin_from_prices, rate_from_price
 from .rti import Time
 
+# the measured delay counts at most 2·D_h against its requirement: anti-windup of μ_f
+MAX_VIOLATION = 1.0
+
 TRACE_LINK_SCHEMA = {
     "title": "cosim.LinkPrice",
     "description": "A link's cross-layer state after an update",
@@ -157,7 +160,7 @@ class CrossLayerFederate:
                       for l in self.net.link_list if (l.src, l.dst) in used]
         # prices start at the model's price scale ν0 (any ν(0) ≥ 0 converges, Proposition 2;
         # starting at 0 means the largest rates and queues flooded before the prices react)
-        nu0 = price_scale(model, utilities)
+        nu0 = self.nu0 = price_scale(model, utilities)
         for s in self.links:
             if a.delay_model == "profiled":  # φ_l fitted online to this link's (σ, delay) measurements
                 s.phi = ProfiledDelay(float(self.bits))
@@ -193,14 +196,29 @@ class CrossLayerFederate:
             tuned = [loop for loop in self.loops if loop.tune]
             for loop in tuned:
                 self._table_one_step(loop)
-            if tuned:  # γ_f is scaled by D_f and σ_min by max D: follow the new requirements
-                from .double_price import step_sizes
-
-                for loop in tuned:
-                    self._D[loop.index] = loop.D
-                _, self.gamma = step_sizes(self._model, self._utilities, self._D, beta=self.params.beta, gamma=self.params.gamma)
-                self.sigma_min = self.bits / (10 * max(self._D))
+            if tuned:
+                self._follow_delay_requirements(tuned)
         self._next = (t + tau, 0)
+
+    def _follow_delay_requirements(self, tuned: list[LoopState]) -> None:
+        """γ_f, μ_f's scale μ0_f and σ_min all depend on D: follow Table I's new D_h.
+
+        μ_f keeps its value in units of μ0_f(D) (γ_f = γ̂ μ0_f / D_f): the price of a flow
+        whose requirement moved is re-expressed, not reset, and its step stays γ̂ relative
+        (μ0 ∝ 1/D² for φ = L/σ, so a μ_f set at a 4 ms requirement would otherwise take
+        64× as many updates to unwind at 16 ms)."""
+        from .double_price import step_sizes
+
+        old = {lp.name: (lp.sensor.index, lp.control.index, self.gamma[lp.sensor.index] * self._D[lp.index],
+                         self.gamma[lp.control.index] * self._D[lp.index]) for lp in tuned}
+        for lp in tuned:
+            self._D[lp.index] = lp.D
+        _, self.gamma = step_sizes(self._model, self._utilities, self._D, beta=self.params.beta, gamma=self.params.gamma)
+        for lp in tuned:
+            fs, fc, mu0s, mu0c = old[lp.name]
+            lp.mu["sensor"] *= self.gamma[fs] * lp.D / mu0s
+            lp.mu["control"] *= self.gamma[fc] * lp.D / mu0c
+        self.sigma_min = self.bits / (10 * max(self._D))
 
     # ---------------------------------------------------------------- the entities
 
@@ -223,7 +241,10 @@ class CrossLayerFederate:
         # λ_l = Σ_{f∈F(l)} μ_f from the delay prices in the headers (eq. 33)
         s.lam = sum(link.mu_seen.values())
         s.sigma = margin_from_prices(s.phi, s.nu, s.lam, self.sigma_min, c)
-        s.nu = float(link_price_update(s.nu, s.y, s.sigma, s.c_hat, self.beta))
+        # above its scale ν0 the step grows with the price (relative steps): a link whose
+        # price must rise several-fold (a DCF link starved by hidden terminals) gets there in
+        # proportionally fewer updates; at and below ν0 it is the model's β
+        s.nu = float(link_price_update(s.nu, s.y, s.sigma, s.c_hat, self.beta * max(1.0, s.nu / self.nu0)))
         link.price = s.nu
         if self.trace is not None:
             self.trace.write(self._link_channel, t, LINK_FORMAT % (t, link.name.encode(), s.nu, s.sigma, s.y, s.c_hat, s.lam))
@@ -233,7 +254,7 @@ class CrossLayerFederate:
         for name, flow in (("sensor", sensor), ("control", control)):
             d = flow.delay_echoed
             if d is not None:  # the source knows its flow's delay once the destination echoed it
-                lp.mu[name] = float(flow_price_update(lp.mu[name], d, lp.D, self.gamma[flow.index]))
+                lp.mu[name] = float(flow_price_update(lp.mu[name], d, lp.D, self.gamma[flow.index], MAX_VIOLATION))
             flow.mu = lp.mu[name]
         # κ_h: the sensor path price read at the controller + the control path price echoed by the plant
         lp.kappa = (sensor.price_at_dst or 0.0) + (control.price_echoed or 0.0)
@@ -270,15 +291,18 @@ class CrossLayerFederate:
         }
 
 
-def settle_time(history: list[tuple[float, float, float]], band: float = 0.05) -> float | None:
-    """First time after which T_h stays within ±band of its final value (None: never)."""
+def settle_time(history: list[tuple[float, float, float]], band: float = 0.05, tail: float = 0.2) -> float | None:
+    """First time after which T_h stays within ±band of its final value (None: never).
+
+    The final value is the median of T_h over the last ``tail`` of the run, not its last
+    sample: a last sample at the edge of the measurement noise would shift the band.
+    """
     if not history:
         return None
-    final = history[-1][1]
-    settled = None
-    for t, T, _ in history:
-        if abs(T - final) > band * final:
-            settled = None
-        elif settled is None:
-            settled = t
-    return settled
+    t = np.array([h[0] for h in history])
+    T = np.array([h[1] for h in history])
+    final = float(np.median(T[t >= t[0] + (1 - tail) * (t[-1] - t[0])]))
+    outside = np.nonzero(np.abs(T - final) > band * final)[0]
+    if not len(outside):
+        return float(t[0])
+    return None if outside[-1] + 1 >= len(t) else float(t[outside[-1] + 1])

@@ -56,10 +56,18 @@ def link_price_update(nu, y, sigma, c_hat, beta):
     return np.maximum(0.0, np.asarray(nu, dtype=float) + beta * (np.asarray(y) + np.asarray(sigma) - np.asarray(c_hat)))
 
 
-def flow_price_update(mu, delay, D, gamma):
+def flow_price_update(mu, delay, D, gamma, max_violation=None):
     """μ_f ← [μ_f + γ (Σ_{l∈L(f)} φ(σ_l) − D_{h(f)})]⁺ from the flow's (measured or
-    modelled) end-to-end delay (the dual gradient of eq. 25)."""
-    return np.maximum(0.0, np.asarray(mu, dtype=float) + np.asarray(gamma) * (np.asarray(delay) - np.asarray(D)))
+    modelled) end-to-end delay (the dual gradient of eq. 25).
+
+    ``max_violation``: bound on the relative violation (d − D)/D, so that one congestion
+    burst (delays of seconds) cannot wind μ_f up for minutes (anti-windup; the sign of the
+    gradient is kept, so the fixed points are the same)."""
+    D = np.asarray(D, dtype=float)
+    violation = np.asarray(delay, dtype=float) - D
+    if max_violation is not None:
+        violation = np.minimum(violation, max_violation * D)
+    return np.maximum(0.0, np.asarray(mu, dtype=float) + np.asarray(gamma) * violation)
 
 
 def rate_from_price(utility, kappa, z_min=0.0, z_max=math.inf) -> float:

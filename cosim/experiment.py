@@ -275,7 +275,7 @@ class Adaptation(Strict):
     update_period: PositiveFloat = 0.2
     beta: PositiveFloat = 0.02
     gamma: PositiveFloat = 0.02
-    outer_period: PositiveFloat = 5.0
+    outer_period: PositiveFloat = 2.0  # 10 inner updates per Table I step: enough for its sign test
     adjustment: PositiveFloat = 0.002
     epsilon: PositiveFloat = 0.0005
     delay_model: Literal["analytic", "profiled"] = "analytic"

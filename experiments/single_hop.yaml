@@ -1,7 +1,10 @@
 # Single-hop scenario of the paper (Sec. VI-B1): three robot joints, each controlled by a
 # passive PI controller on its own node; six nodes all within range of each other, on the
-# packet-level network with IEEE 802.11 DCF (2 Mbit/s, 260-byte packets, 250 m ranges).
-# Fixed sampling time here; the adaptive policy of the cross-layer algorithm comes later.
+# packet-level network (2 Mbit/s, 260-byte packets, 250 m ranges).
+# The paper's full scheme: adaptive sampling from the double prices, delay requirements
+# tuned online by Table I from the W^l lower bound, max-weight scheduling on the prices.
+# `--set network.mac=dcf` runs it over IEEE 802.11 DCF instead; the sampling.policy
+# `fixed` with a period and a delay_requirement number gives the paper's baselines.
 name: single_hop
 duration: 180          # s (paper: 180 s)
 seed: 1
@@ -11,7 +14,8 @@ reference:
   amplitude: 1.0
 network:
   kind: packet
-  mac: dcf
+  mac: maxweight       # scheduling on the congestion prices (eq. 31); dcf works too
+  maxweight: {weights: price}
   capacity: 2.0e6      # bit/s data rate (paper: 2 Mbit/s)
   packet_size: 260     # bytes of payload (paper)
   tx_range: 250        # m (paper)
@@ -27,22 +31,29 @@ network:
       n6: [100, 50]
 trace:
   level: signals
+adaptation:
+  update_period: 0.2   # s between price updates
+  beta: 0.02           # congestion-price step (dimensionless, scaled per link)
+  gamma: 0.02          # delay-price step (dimensionless, scaled per flow)
+  outer_period: 2.0    # s between Table I steps
+  adjustment: 0.002    # s, Table I's initial step a_h
+  epsilon: 0.0005      # s, Table I's tolerance
 loops:
   - name: loop1        # no disturbance on plant 1 (paper)
     plant:      {fmu: robot_joint, node: n1}
     controller: {fmu: pi_controller, node: n4}
-    sampling:   {policy: fixed, period: 0.0125}
+    sampling:   {policy: adaptive, period: 0.0125, delay_requirement: optimal}
   - name: loop2
     plant:
       fmu: robot_joint
       node: n2
       disturbance: {psd: 1.0, bursts: {every: 15, duration: 1, start: 15}}
     controller: {fmu: pi_controller, node: n5}
-    sampling:   {policy: fixed, period: 0.0125}
+    sampling:   {policy: adaptive, period: 0.0125, delay_requirement: optimal}
   - name: loop3
     plant:
       fmu: robot_joint
       node: n3
       disturbance: {psd: 1.0, bursts: {every: 15, duration: 1, start: 15}}
     controller: {fmu: pi_controller, node: n6}
-    sampling:   {policy: fixed, period: 0.0125}
+    sampling:   {policy: adaptive, period: 0.0125, delay_requirement: optimal}

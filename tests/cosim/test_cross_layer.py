@@ -19,7 +19,7 @@ def test_settle_time_is_the_start_of_the_last_stay_in_the_band():
 
 @pytest.mark.parametrize("mac,delay_model", [("maxweight", "analytic"), ("dcf", "analytic"), ("maxweight", "profiled")])
 def test_adaptive_sampling_settles_without_loss_on_the_single_hop(tmp_path, mac, delay_model):
-    exp, _ = load_experiment(ROOT / "experiments" / "single_hop_adaptive.yaml",
+    exp, _ = load_experiment(ROOT / "experiments" / "single_hop.yaml",
                              [f"network.mac={mac}", "duration=50", "trace.level=off", f"adaptation.delay_model={delay_model}"]
                              + [f"loops.{i}.wave.enabled=false" for i in range(3)])
     report = run_experiment(exp, tmp_path / mac, progress=False, plots=False)

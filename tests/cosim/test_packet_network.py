@@ -15,11 +15,12 @@ from .test_run import messages
 ROOT = Path(__file__).resolve().parents[2]
 SINGLE_HOP = (ROOT / "experiments" / "single_hop.yaml").read_text()
 GRID = (ROOT / "experiments" / "multi_hop_grid.yaml").read_text()
+FIXED = [f"loops.{i}.sampling.policy=fixed" for i in range(3)]  # the bundled scenarios adapt T by default
 
 
 @pytest.mark.parametrize("mac", ["maxweight", "dcf"])
 def test_single_hop_run_accounts_for_every_packet(tmp_path, mac):
-    exp, _ = parse_experiment(SINGLE_HOP, "single_hop.yaml", [f"network.mac={mac}", "duration=4", "trace.level=packets"])
+    exp, _ = parse_experiment(SINGLE_HOP, "single_hop.yaml", [f"network.mac={mac}", "duration=4", "trace.level=packets"] + FIXED)
     report = run_experiment(exp, tmp_path / "r", source_text=SINGLE_HOP, progress=False, plots=False)
     net = report["network"]
     in_network = net["in_network"]
@@ -47,7 +48,7 @@ def test_grid_routes_are_the_shortest_paths_across(tmp_path):
     (("n6: [100, 50]", "n6: [900, 50]"), "network.topology: node 'n6' at (900, 50) is out of range of every other node"),
     (("controller: {fmu: pi_controller, node: n4}", "controller: {fmu: pi_controller, node: n1}"), "loops.0: plant and controller are both on node 'n1'"),
     (("cs_range: 250 ", "cs_range: 100 "), "cs_range (100.0 m) must be >= tx_range (250.0 m)"),
-    (("mac: dcf", "mac: csma"), "network.mac: expected 'dcf' or 'maxweight', got 'csma'"),
+    (("mac: maxweight", "mac: csma"), "network.mac: expected 'dcf' or 'maxweight', got 'csma'"),
     (("queue_limit: 50", "queue_limit: 0"), "network.queue_limit: expected a number >= 1"),
 ])
 def test_bad_packet_network_inputs_name_the_field(tmp_path, edit, expected):

@@ -14,7 +14,6 @@ import shutil
 import signal
 import sys
 import tempfile
-import time as wallclock
 from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path

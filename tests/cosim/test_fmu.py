@@ -1,6 +1,5 @@
 """The FMU federate's lean hot path against fmpy's own high-level API, FMI 2 and 3."""
 
-import math
 
 import numpy as np
 import pytest

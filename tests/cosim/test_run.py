@@ -1,7 +1,6 @@
 """End to end: `cosim run` on small experiments, against closed forms and independent solvers."""
 
 import json
-import os
 import signal
 import subprocess
 import sys

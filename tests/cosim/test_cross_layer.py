@@ -34,3 +34,21 @@ def test_adaptive_sampling_settles_without_loss_on_the_single_hop(tmp_path, mac,
     assert all(low < T < high for T in periods), periods
     flows = report["network"]["flows"]
     assert sum(f["dropped"] for f in flows) <= 0.01 * sum(f["sent"] for f in flows)
+
+
+def test_adaptive_sampling_settles_on_the_grid_and_the_middle_loop_samples_slowest(tmp_path):
+    exp, _ = load_experiment(ROOT / "experiments" / "multi_hop_grid.yaml",
+                             ["duration=80", "trace.level=off"] + [f"loops.{i}.wave.enabled=false" for i in range(3)])
+    report = run_experiment(exp, tmp_path / "grid", progress=False, plots=False)
+    loops = report["adaptation"]["loops"]
+    for name, lp in loops.items():  # 180 s runs settle after 48-51 s
+        assert lp["settle_time"] is not None and lp["settle_time"] < 65, (name, lp)
+    T = {name: lp["sampling_time"] for name, lp in loops.items()}
+    # from 50 ms down to near max-weight's capacity: three 3-hop loops share 4 schedule sets
+    assert all(0.006 < t < 0.010 for t in T.values()), T
+    # loop2's flows cross the middle row, whose links conflict with both other loops'
+    assert T["loop2"] > max(T["loop1"], T["loop3"])
+    for lp in loops.values():  # Table I ends with 0 <= T - D <= ε (give one step of slack)
+        assert -0.001 < lp["sampling_time"] - lp["delay_requirement"] < 0.0015
+    flows = report["network"]["flows"]
+    assert sum(f["dropped"] for f in flows) == 0

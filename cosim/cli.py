@@ -105,6 +105,17 @@ def _utility(args: argparse.Namespace) -> int:
     return 0
 
 
+def _report(args: argparse.Namespace) -> int:
+    from .compare import paper_report
+
+    result = paper_report(args.run_dirs, Path(args.out))
+    print(result.markdown)
+    print("files written:")
+    for path in result.files:
+        print(f"  {path}")
+    return 0
+
+
 def _fmu_build(args: argparse.Namespace) -> int:
     from fmus import FMUBuildError, export_fmu
 
@@ -145,6 +156,11 @@ def parser() -> argparse.ArgumentParser:
     util.add_argument("--json", action="store_true", help="print per loop the list of {period, rate, utility, derivative}")
     util.add_argument("--plot", metavar="PNG", default="utility.png", help="write the plot of U like the paper's Fig. 4 (default utility.png)")
     util.set_defaults(func=_utility)
+
+    rep = sub.add_parser("report", help="finished runs side by side: the paper's tables and figures")
+    rep.add_argument("run_dirs", nargs="+", metavar="RUN_DIR", help="a directory written by cosim run (several to compare)")
+    rep.add_argument("--out", default="paper_report", help="output directory (default ./paper_report)")
+    rep.set_defaults(func=_report)
 
     fmu = sub.add_parser("fmu", help="the project's own FMUs")
     fmu_sub = fmu.add_subparsers(dest="fmu_command", required=True)

@@ -39,8 +39,10 @@ import numpy as np
 from .double_price import flow_price_update, link_price_update, margin_from_prices, rate_from_price
 from .rti import Time
 
-# the measured delay counts at most 2·D_h against its requirement: anti-windup of μ_f
-MAX_VIOLATION = 1.0
+# the measured delay counts at most 11·D_h against its requirement: anti-windup of μ_f (a
+# congestion collapse of seconds cannot wind it up for minutes) that still lets the delay
+# spikes of a MAC at its knee (DCF: 0.1-0.5 s) count
+MAX_VIOLATION = 10.0
 
 TRACE_LINK_SCHEMA = {
     "title": "cosim.LinkPrice",

@@ -274,7 +274,7 @@ class Adaptation(Strict):
 
     update_period: PositiveFloat = 0.2
     beta: PositiveFloat = 0.02
-    gamma: PositiveFloat = 0.02
+    gamma: PositiveFloat = 0.005  # μ slower than ν: the two integrators of the cascade do not cycle
     outer_period: PositiveFloat = 2.0  # 10 inner updates per Table I step: enough for its sign test
     adjustment: PositiveFloat = 0.002
     epsilon: PositiveFloat = 0.0005

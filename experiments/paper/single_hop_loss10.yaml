@@ -1,13 +1,15 @@
-# Paper reproduction (Sec. VI): single hop with 10 % random packet loss, optimal delay requirements: Fig. 9b.
-# Reference sin(2πt/20 s), not the paper's 80 samples per period (1 s at T = 12.5 ms): the
-# Sec. VI loop's bandwidth is 0.53 Hz, so at 1 Hz even the continuous loop errs by 0.75 on
-# average, 100× the paper's 0.0069; at 20 s its floor is 0.0058 and the error measures what
-# the paper compares (noise rejection, delay, loss). `--set reference.period=1` for 1 s.
-# Paper settings otherwise: three robot joints with passive PI controllers (Sec. VI), white
-# noise PSD 1 on loops 2 and 3 in 1 s bursts every 15 s (none on loop 1), 2 Mbit/s,
-# 260-byte packets, 250 m transmission and interference ranges, 180 s. The MAC is IEEE 802.11 DCF, as in the paper's ns-2 runs (its single-hop optimum T = 12.5 ms at 50 %
-# load is DCF's saturation knee); `--set network.mac=maxweight` schedules on the prices.
-# All six: experiments/paper/run_all.sh, then `cosim report runs/paper/*` (docs/results.md).
+# Paper reproduction (Sec. VI). Single hop with 10 % random packet loss, optimal delay
+# requirements: Fig. 9b. Reference sin(2πt/20 s), not the paper's 80 samples per period (1 s
+# at T = 12.5 ms): the Sec. VI loop's bandwidth is 0.53 Hz, so at 1 Hz even the continuous
+# loop errs by 0.75 on average, 100× the paper's 0.0069; at 20 s its floor is 0.0058 and the
+# error measures what the paper compares (noise rejection, delay, loss); `--set
+# reference.period=1` gives 1 s. Otherwise the paper's settings: three robot joints with
+# passive PI controllers (Sec. VI), white noise PSD 1 on loops 2 and 3 in 1 s bursts every
+# 15 s (none on loop 1), 2 Mbit/s, 260-byte packets, 250 m transmission and interference
+# ranges, 180 s. The MAC is IEEE 802.11 DCF, as in the paper's ns-2 runs (its single-hop
+# optimum T = 12.5 ms at 50 % load is DCF's saturation knee); `--set network.mac=maxweight`
+# schedules on the prices. All six: experiments/paper/run_all.sh, then `cosim report
+# runs/paper/*` (docs/results.md).
 name: single_hop_loss10
 duration: 180          # s (paper: 180 s)
 seed: 1
@@ -20,7 +22,7 @@ network:
   tx_range: 250        # m (paper)
   cs_range: 250        # m, interference / carrier-sense range (paper)
   queue_limit: 50      # packets per link interface queue (ns-2 default)
-  loss: {model: bernoulli, p: 0.1}   # 10 % of transmissions lost (ns-2 error model: the MAC retries)
+  loss: {model: bernoulli, p: 0.1}  # 10 % of transmissions lost; the MAC retries (ns-2)
   topology:
     nodes:             # [x, y] in metres: a 3 x 2 block 50 m apart, all in range
       n1: [0, 0]

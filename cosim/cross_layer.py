@@ -10,7 +10,12 @@ headers of the packets it handles — no entity reads another's state:
   its margin σ_l = φ'^{-1}(−ν_l / λ_l) (eq. 33) and its congestion price
   ν_l ← [ν_l + β (y_l + σ_l − ĉ_l)]⁺. Its ν_l is
   added to the header of every packet it queues, and the max-weight MAC schedules on it
-  (eq. 31, ``maxweight.weights: price``).
+  (eq. 31, ``maxweight.weights: price``). Over DCF a hop stamps the highest ν of its
+  conflict neighbourhood instead (``adaptation.neighbour_prices``): the MAC does not share
+  capacity by the prices, and a link jammed by hidden terminals cannot relieve itself by
+  its own price alone. Above the price scale ν0 the step grows with ν (relative steps).
+- anti-windup: μ_f counts a delay of at most 11·D_f (``MAX_VIOLATION``), and μ_f is
+  re-expressed in units of its scale when Table I moves D_f.
 - **flow f, at its source**: reads its mean end-to-end delay d_f, measured at the
   destination and echoed back in the reverse flow's headers, and sets
   μ_f ← [μ_f + γ_f (d_f − D_f)]⁺; μ_f goes into the header of its packets.
@@ -169,6 +174,14 @@ class CrossLayerFederate:
             elif s.phi is None:
                 s.phi = QueueDelay(float(self.bits))
             s.nu = s.link.price = nu0
+        self._neighbours = None
+        if a.neighbour_prices == "on" or (a.neighbour_prices == "auto" and experiment.network.mac == "dcf"):
+            from network.conflict import conflict_graph
+
+            keys = [(s.link.src, s.link.dst) for s in self.links]
+            g = conflict_graph(keys, self.net.topology.positions, experiment.network.cs_range)
+            index = {k: i for i, k in enumerate(keys)}
+            self._neighbours = [[index[n] for n in g.neighbors(k)] for k in keys]
         # NOTES: without a floor on σ the iteration diverges (μ = 0 at the start → σ → 0)
         self.sigma_min = self.bits / (10 * max(D))
         self._next: Time = (a.update_period, 0)
@@ -191,6 +204,13 @@ class CrossLayerFederate:
         tau = self.params.update_period
         for state in self.links:
             self._update_link(state, t, tau)
+        if self._neighbours is not None:
+            # a hop stamps the highest price of its conflict neighbourhood: over a contention
+            # MAC the flows that jam a congested link (hidden terminals) pay for it too; the
+            # max (not the sum) keeps a single collision domain's price at ν
+            nu = [s.nu for s in self.links]
+            for s, nb in zip(self.links, self._neighbours):
+                s.link.price = max([s.nu] + [nu[j] for j in nb])
         for loop in self.loops:
             self._update_loop(loop, t)
         if t + 1e-12 >= self._next_outer:

@@ -270,6 +270,10 @@ class Adaptation(Strict):
     requirements take one step of Table I (initial step ``adjustment`` s, tolerance
     ``epsilon`` s). ``delay_model``: the link delay φ(σ) the margins use — ``analytic``
     (L/σ) or ``profiled`` (fitted online from measured delays and margins).
+    ``neighbour_prices``: each hop stamps into the headers the highest congestion price of
+    its conflict neighbourhood instead of its own ν_l (``auto``: over DCF, where the MAC does
+    not share the capacity by the prices and hidden terminals jam links that price alone
+    cannot protect; max-weight schedules on ν_l itself).
     """
 
     update_period: PositiveFloat = 0.2
@@ -279,6 +283,7 @@ class Adaptation(Strict):
     adjustment: PositiveFloat = 0.002
     epsilon: PositiveFloat = 0.0005
     delay_model: Literal["analytic", "profiled"] = "analytic"
+    neighbour_prices: Literal["auto", "on", "off"] = "auto"
 
 
 class Experiment(Strict):

@@ -16,8 +16,9 @@ headers of the packets it handles — no entity reads another's state:
   its own price alone. Above the price scale ν0 the step grows with ν (relative steps).
 - anti-windup: μ_f counts a delay of at most 11·D_f (``MAX_VIOLATION``), and μ_f is
   re-expressed in units of its scale when Table I moves D_f.
-- **flow f, at its source**: reads its mean end-to-end delay d_f, measured at the
-  destination and echoed back in the reverse flow's headers, and sets
+- **flow f, at its source**: reads its end-to-end delay d_f (by default the running 95th
+  percentile, ``adaptation.delay_statistic``), measured at the destination and echoed
+  back in the reverse flow's headers, and sets
   μ_f ← [μ_f + γ_f (d_f − D_f)]⁺; μ_f goes into the header of its packets.
 
 The update rules are :mod:`cosim.double_price`'s, the same functions that iterate on the
@@ -154,6 +155,9 @@ class CrossLayerFederate:
         self.bits = 8 * experiment.network.packet_size
         self.loops = loops
         self.flows = network_federate.flows
+        # what the destinations echo as the flow's delay d_f: a quantile ("should not exceed
+        # one sampling time", per packet) or the mean of eq. 21
+        network_federate.delay_quantile = None if a.delay_statistic == "mean" else float(a.delay_statistic)
         # the step sizes, scaled once from the model (double_price.step_sizes): β per link in
         # fractions of c, γ_f per flow in relative delay violation
         model = network_model(experiment)

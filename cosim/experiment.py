@@ -273,7 +273,10 @@ class Adaptation(Strict):
     ``neighbour_prices``: each hop stamps into the headers the highest congestion price of
     its conflict neighbourhood instead of its own ν_l (``auto``: over DCF, where the MAC does
     not share the capacity by the prices and hidden terminals jam links that price alone
-    cannot protect; max-weight schedules on ν_l itself).
+    cannot protect; max-weight schedules on ν_l itself). ``delay_statistic``: the end-to-end
+    delay d_f each destination measures and echoes for μ_f — a quantile (default 0.95: the
+    paper's "delay should not exceed one sampling time" for 95 % of the packets) or ``mean``
+    (eq. 21 literally; at DCF's knee half the samples then miss their instant).
     """
 
     update_period: PositiveFloat = 0.2
@@ -284,6 +287,7 @@ class Adaptation(Strict):
     epsilon: PositiveFloat = 0.0005
     delay_model: Literal["analytic", "profiled"] = "analytic"
     neighbour_prices: Literal["auto", "on", "off"] = "auto"
+    delay_statistic: Union[Literal["mean"], Annotated[float, Field(gt=0, lt=1)]] = 0.95
 
 
 class Experiment(Strict):

@@ -165,6 +165,7 @@ class PacketFederate(NetworkFederate):
         return (t, 0) if t > now[0] else now
 
     DELAY_EWMA = 0.1  # weight of a new delay sample in the destination's running mean
+    delay_quantile: float | None = None  # echo this quantile of the delay instead of its mean
 
     def receive(self, packet: Packet, time: Time) -> None:
         flow = packet.flow
@@ -183,7 +184,13 @@ class PacketFederate(NetworkFederate):
         flow = packet.flow
         flow.price_at_dst = net_packet.price
         delay = now - packet.sent
-        flow.delay_at_dst = delay if flow.delay_at_dst is None else flow.delay_at_dst + self.DELAY_EWMA * (delay - flow.delay_at_dst)
+        q = self.delay_quantile
+        if flow.delay_at_dst is None:
+            flow.delay_at_dst = delay
+        elif q is None:
+            flow.delay_at_dst += self.DELAY_EWMA * (delay - flow.delay_at_dst)
+        else:  # stochastic-approximation quantile: P(delay > estimate) → 1 − q
+            flow.delay_at_dst += self.DELAY_EWMA * flow.delay_at_dst * ((delay > flow.delay_at_dst) - (1.0 - q))
         if flow.reverse is not None and packet.echo_price is not None:
             flow.reverse.price_echoed = packet.echo_price
         if flow.reverse is not None and packet.echo_delay is not None:

@@ -31,6 +31,7 @@ loops:
     plant:      {fmu: robot_joint, node: n1}
     controller: {fmu: pi_controller, node: n4}
     sampling:   {policy: fixed, period: 0.0117}
+    wave:       {fill: energy_hold}   # passive; holds through late samples (docs/results.md)
   - name: loop2
     plant:
       fmu: robot_joint
@@ -38,6 +39,7 @@ loops:
       disturbance: {psd: 1.0, bursts: {every: 15, duration: 1, start: 15}}
     controller: {fmu: pi_controller, node: n8}
     sampling:   {policy: fixed, period: 0.0176}
+    wave:       {fill: energy_hold}   # passive; holds through late samples (docs/results.md)
   - name: loop3
     plant:
       fmu: robot_joint
@@ -45,3 +47,4 @@ loops:
       disturbance: {psd: 1.0, bursts: {every: 15, duration: 1, start: 15}}
     controller: {fmu: pi_controller, node: n12}
     sampling:   {policy: fixed, period: 0.0117}
+    wave:       {fill: energy_hold}   # passive; holds through late samples (docs/results.md)

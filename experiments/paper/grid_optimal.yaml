@@ -38,6 +38,7 @@ loops:
     plant:      {fmu: robot_joint, node: n1}
     controller: {fmu: pi_controller, node: n4}
     sampling:   {policy: adaptive, period: 0.05, delay_requirement: optimal}
+    wave:       {fill: energy_hold}   # passive; holds through late samples (docs/results.md)
   - name: loop2
     plant:
       fmu: robot_joint
@@ -45,6 +46,7 @@ loops:
       disturbance: {psd: 1.0, bursts: {every: 15, duration: 1, start: 15}}
     controller: {fmu: pi_controller, node: n8}
     sampling:   {policy: adaptive, period: 0.05, delay_requirement: optimal}
+    wave:       {fill: energy_hold}   # passive; holds through late samples (docs/results.md)
   - name: loop3
     plant:
       fmu: robot_joint
@@ -52,3 +54,4 @@ loops:
       disturbance: {psd: 1.0, bursts: {every: 15, duration: 1, start: 15}}
     controller: {fmu: pi_controller, node: n12}
     sampling:   {policy: adaptive, period: 0.05, delay_requirement: optimal}
+    wave:       {fill: energy_hold}   # passive; holds through late samples (docs/results.md)

@@ -44,6 +44,7 @@ loops:
     plant:      {fmu: robot_joint, node: n1}
     controller: {fmu: pi_controller, node: n4}
     sampling:   {policy: adaptive, period: 0.0125, delay_requirement: optimal}
+    wave:       {fill: energy_hold}   # passive; holds through late samples (docs/results.md)
   - name: loop2
     plant:
       fmu: robot_joint
@@ -51,6 +52,7 @@ loops:
       disturbance: {psd: 1.0, bursts: {every: 15, duration: 1, start: 15}}
     controller: {fmu: pi_controller, node: n5}
     sampling:   {policy: adaptive, period: 0.0125, delay_requirement: optimal}
+    wave:       {fill: energy_hold}   # passive; holds through late samples (docs/results.md)
   - name: loop3
     plant:
       fmu: robot_joint
@@ -58,3 +60,4 @@ loops:
       disturbance: {psd: 1.0, bursts: {every: 15, duration: 1, start: 15}}
     controller: {fmu: pi_controller, node: n6}
     sampling:   {policy: adaptive, period: 0.0125, delay_requirement: optimal}
+    wave:       {fill: energy_hold}   # passive; holds through late samples (docs/results.md)

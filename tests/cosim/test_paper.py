@@ -1,0 +1,73 @@
+"""The paper's qualitative results (Sec. VI) on shortened runs of experiments/paper/*.yaml.
+
+The full runs and their numbers beside the paper's are in docs/results.md; these assert
+the orderings the paper reports, each from the committed experiment file with only the
+duration shortened (and the trace off).
+"""
+
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim.experiment import load_experiment
+from cosim.run import run_experiment
+
+PAPER = Path(__file__).resolve().parents[2] / "experiments" / "paper"
+
+
+@lru_cache(maxsize=None)
+def run(name: str, duration: float) -> dict:
+    import tempfile
+
+    exp, _ = load_experiment(PAPER / f"{name}.yaml", [f"duration={duration}", "trace.level=off"])
+    with tempfile.TemporaryDirectory() as tmp:
+        return run_experiment(exp, Path(tmp) / name, progress=False, plots=False)
+
+
+def metric(report: dict, key: str) -> np.ndarray:
+    return np.array([lp[key] for lp in report["loops"]])
+
+
+def final_T(report: dict) -> np.ndarray:
+    """The adaptive sampling times at the end of the run (the paper's "converged T_h")."""
+    return np.array([report["adaptation"]["loops"][lp["name"]]["sampling_time"] for lp in report["loops"]])
+
+
+SINGLE = 70  # s: three disturbance bursts (15, 30, 45 s), metrics after the first 20 s period
+
+
+def test_a_delay_requirement_of_005_lets_the_delay_exceed_the_sampling_time_several_fold():
+    loose, optimal, tight = (run(n, SINGLE) for n in ("single_hop_d050", "single_hop_optimal", "single_hop_d0085"))
+    # "the average end-to-end delay ... is more than 5 times of the sampling time" (paper)
+    assert np.all(metric(loose, "delay") > 3 * metric(loose, "sampling_time"))
+    # ... with the channel utilisation highest of the three
+    assert loose["network"]["utilization"] > max(optimal["network"]["utilization"], tight["network"]["utilization"])
+    # ... and the tracking error worse than with the optimal requirement
+    assert metric(loose, "tracking_error").mean() > 1.3 * metric(optimal, "tracking_error").mean()
+
+
+def test_a_delay_requirement_of_00085_lowers_the_sampling_rate_and_noise_rejection_suffers():
+    optimal, tight = run("single_hop_optimal", SINGLE), run("single_hop_d0085", SINGLE)
+    assert final_T(tight).mean() > 1.08 * final_T(optimal).mean()  # 1.28 after the full 180 s
+    assert tight["network"]["utilization"] < 0.98 * optimal["network"]["utilization"]  # 0.86 after 180 s
+    err = metric(tight, "tracking_error")
+    assert err[1] > 1.5 * err[0] and err[2] > 1.5 * err[0]  # loops 2-3 are disturbed, loop 1 is not
+
+
+def test_with_ten_percent_loss_the_plants_still_track():
+    lossy, clean = run("single_hop_loss10", SINGLE), run("single_hop_optimal", SINGLE)
+    assert lossy["network"]["links"] and all(l["attempts"] > l["delivered"] for l in lossy["network"]["links"])
+    assert metric(lossy, "tracking_error").mean() < 1.3 * metric(clean, "tracking_error").mean()
+    assert np.all(metric(lossy, "tracking_error") < 0.05)  # 5 % of the unit reference
+
+
+@pytest.mark.parametrize("duration", [90])
+def test_in_the_grid_adaptation_beats_fixed_sampling_and_the_middle_loop_samples_slowest(duration):
+    adaptive, fixed = run("grid_optimal", duration), run("grid_fixed", duration)
+    assert np.all(metric(adaptive, "tracking_error") < metric(fixed, "tracking_error"))
+    T = final_T(adaptive)
+    assert T[1] > max(T[0], T[2])
+    # fixed at Table IV's rates the grid is far past its knee: delays of seconds
+    assert np.all(metric(fixed, "delay") > 10 * metric(fixed, "sampling_time"))

@@ -10,7 +10,7 @@ import sys
 import time
 from pathlib import Path
 
-from .errors import CosimError
+from .errors import ConfigError, CosimError
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -25,12 +25,22 @@ def _run(args: argparse.Namespace) -> int:
     experiment, _ = load_experiment(args.experiment, overrides)
     out = Path(args.out) if args.out else Path("runs") / experiment.name
     text = Path(args.experiment).read_text(encoding="utf-8")
+    live = None
+    if args.live:
+        from .live import LivePublisher
+
+        live = LivePublisher(port=args.port)
+        print(f"cosim: live view on {live.url} (Foxglove / Lichtblick: open a WebSocket connection)", file=sys.stderr)
     start = time.perf_counter()
     try:
-        report = run_experiment(experiment, out, source_text=text, progress=not args.quiet)
+        report = run_experiment(experiment, out, source_text=text, progress=not args.quiet, network_from=args.network_from,
+                                live=live)
     except KeyboardInterrupt:
         print(f"cosim: interrupted; partial trace and report in {out}/", file=sys.stderr)
         return 130
+    finally:
+        if live is not None:
+            live.close()
     wall = time.perf_counter() - start
     if not args.quiet:
         print(f"{experiment.name}: {experiment.duration:g} s simulated in {wall:.2f} s wall -> {out}/")
@@ -105,6 +115,31 @@ def _utility(args: argparse.Namespace) -> int:
     return 0
 
 
+def _replay(args: argparse.Namespace) -> int:
+    from .replay import default_out, replay
+
+    if args.play:
+        from .live import LivePublisher, play
+
+        try:
+            rate = float(args.rate)
+        except ValueError:
+            raise ConfigError(f"--rate {args.rate!r}: expected a positive number (1 = real time, inf = at once)") from None
+        with LivePublisher(port=args.port) as live:
+            print(f"cosim: playing {args.trace} at {rate:g}x on {live.url}", file=sys.stderr)
+            try:
+                n = play(args.trace, live, rate=rate)
+            except KeyboardInterrupt:
+                return 130
+        print(f"cosim: {n} messages published")
+        return 0
+
+    out = Path(args.out) if args.out else default_out(Path(args.trace))
+    report = replay(args.trace, out)
+    print(f"{report['experiment']} ({report['status']}): report recomputed from {args.trace} -> {out}/")
+    return 0
+
+
 def _report(args: argparse.Namespace) -> int:
     from .compare import paper_report
 
@@ -113,6 +148,16 @@ def _report(args: argparse.Namespace) -> int:
     print("files written:")
     for path in result.files:
         print(f"  {path}")
+    return 0
+
+
+def _inspect(args: argparse.Namespace) -> int:
+    import json
+
+    from .inspect_fmu import describe, format_text
+
+    info = describe(args.fmu)
+    print(json.dumps(info, indent=2, default=str) if args.json else format_text(info))
     return 0
 
 
@@ -139,7 +184,19 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--set", action="append", metavar="PATH=VALUE",
                      help="override any field by its dotted path, e.g. loops.0.sampling.period=0.01 (repeatable)")
     run.add_argument("-q", "--quiet", action="store_true", help="no progress bar, no summary")
+    run.add_argument("--network-from", metavar="TRACE", help="replace the network by the per-packet delays and losses "
+                     "recorded in TRACE (trace.level=packets), matched by flow and sequence number")
+    run.add_argument("--live", action="store_true", help="publish the trace while simulating on a Foxglove WebSocket (127.0.0.1)")
+    run.add_argument("--port", type=int, default=8765, help="with --live: WebSocket port on 127.0.0.1 (default 8765)")
     run.set_defaults(func=_run)
+
+    rpl = sub.add_parser("replay", help="recompute report.json, report.md and the plots from a trace alone")
+    rpl.add_argument("trace", help="trace.mcap written by cosim run")
+    rpl.add_argument("--out", help="output directory (default <run dir>-replay beside the trace's directory)")
+    rpl.add_argument("--play", action="store_true", help="re-publish the trace in simulated time on a Foxglove WebSocket (127.0.0.1)")
+    rpl.add_argument("--rate", default="1", help="with --play: simulated seconds per wall second (default 1; inf: at once)")
+    rpl.add_argument("--port", type=int, default=8765, help="with --play: WebSocket port on 127.0.0.1 (default 8765)")
+    rpl.set_defaults(func=_replay)
 
     net = sub.add_parser("network", help="the experiment's network alone, with periodic flows at each sampling time")
     net.add_argument("experiment", help="experiment file with network.kind: packet")
@@ -161,6 +218,11 @@ def parser() -> argparse.ArgumentParser:
     rep.add_argument("run_dirs", nargs="+", metavar="RUN_DIR", help="a directory written by cosim run (several to compare)")
     rep.add_argument("--out", default="paper_report", help="output directory (default ./paper_report)")
     rep.set_defaults(func=_report)
+
+    ins = sub.add_parser("inspect", help="a third-party FMU's interfaces and variables, and a YAML endpoint for it")
+    ins.add_argument("fmu", help="path to an .fmu (FMI 2 or 3)")
+    ins.add_argument("--json", action="store_true", help="print the facts as JSON")
+    ins.set_defaults(func=_inspect)
 
     fmu = sub.add_parser("fmu", help="the project's own FMUs")
     fmu_sub = fmu.add_subparsers(dest="fmu_command", required=True)

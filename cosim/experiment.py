@@ -61,16 +61,66 @@ class Disturbance(Strict):
     bursts: Bursts | None = None
 
 
+class UtilityTable(Strict):
+    """A user-supplied utility U at sampling times T (instead of the model's eq. 13)."""
+
+    periods: Annotated[list[PositiveFloat], Field(min_length=2)]
+    values: Annotated[list[Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)]], Field(min_length=2)]
+
+    @model_validator(mode="after")
+    def _same_length(self) -> "UtilityTable":
+        if len(self.periods) != len(self.values):
+            raise ValueError(f"periods ({len(self.periods)}) and values ({len(self.values)}) must have the same length")
+        if len(set(self.periods)) != len(self.periods):
+            raise ValueError("periods must be distinct")
+        return self
+
+
+class Linearization(Strict):
+    """How a third-party FMU's LTI model (utility, wave variables) is obtained.
+
+    ``auto``: finite differences through model exchange if the FMU has it, else
+    identification from a short random excitation through co-simulation (``step`` s per
+    sample, ``samples`` samples, inputs ±``amplitude`` around their start values).
+    ``order``: the model order identified when the states are unknown (default: found
+    from the data).
+    """
+
+    method: Literal["auto", "model_exchange", "identification"] = "auto"
+    amplitude: PositiveFloat = 1e-3
+    step: PositiveFloat = 0.01
+    samples: Annotated[int, Field(ge=20, le=100000)] = 400
+    order: Annotated[int, Field(ge=1, le=8)] | None = None
+
+
 class Endpoint(Strict):
-    """A plant or a controller: a built-in model name or a path to an ``.fmu``."""
+    """A plant or a controller: a built-in model name or a path to an ``.fmu``.
+
+    For a third-party FMU: ``input``/``output`` name its variables (``cosim inspect``),
+    ``parameters`` set start values, ``input_scale``/``output_scale`` convert between the
+    loop's signals and the FMU's (FMU input = input_scale·u, y = output_scale·FMU output),
+    ``states`` name the variables holding its state (needed by wave variables when the FMU
+    has no model exchange), ``linearization`` how its LTI model is found.
+    """
 
     fmu: str
     fmi: Literal[2, 3] = 2
     parameters: dict[str, Any] = Field(default_factory=dict)
     input: str | None = None
     output: str | None = None
+    input_scale: Annotated[float, Field(allow_inf_nan=False)] = 1.0
+    output_scale: Annotated[float, Field(allow_inf_nan=False)] = 1.0
+    states: list[str] | None = None
+    linearization: Linearization = Linearization()
     node: str | None = None
     disturbance: Disturbance | None = None
+
+    @model_validator(mode="after")
+    def _scales_nonzero(self) -> "Endpoint":
+        for key in ("input_scale", "output_scale"):
+            if getattr(self, key) == 0:
+                raise ValueError(f"{key} must be nonzero")
+        return self
 
 
 class Sampling(Strict):
@@ -112,11 +162,15 @@ class Wave(Strict):
 
 
 class Loop(Strict):
+    """One loop; ``utility`` (a table of U at sampling times) replaces the utility function
+    the adaptive policy would compute from the models (eq. 13)."""
+
     name: str
     plant: Endpoint
     controller: Endpoint
     sampling: Sampling
     wave: Wave = Wave()
+    utility: UtilityTable | None = None
 
     @field_validator("controller")
     @classmethod

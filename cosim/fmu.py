@@ -6,6 +6,12 @@ the outputs. The value references and the ctypes value arrays are allocated once
 hot path calls fmpy's bare function pointers (fmpy's high-level ``setReal``/``getReal``
 build new ctypes arrays on every call: about twice the cost). Every call's status is
 checked; a failure names the FMU, the time and the call.
+
+A model-exchange-only FMU runs behind the same interface: ``step`` integrates it over the
+communication step with fmpy's CVode (BDF, restarted at every step, since the held input
+jumps there), handling its time, state and step events. :func:`read_fmu` holds the
+pre-run checks (FMI version, kind, platform binary); :func:`check_start_value` those of a
+start value against its variable's causality and variability.
 """
 
 from __future__ import annotations
@@ -44,44 +50,51 @@ class FMUModel:
         start_values: dict[str, Any] | None = None,
         label: str | None = None,
         where: str = "",
+        input_scale: float = 1.0,
+        output_scale: float = 1.0,
+        rtol: float = 1e-8,
+        kind: str = "auto",
     ) -> None:
         path = Path(path)
         self.label = label or path.stem
         where = where or self.label
-        if not path.is_file():
-            raise FMUError(f"{where}: FMU file {str(path)!r} not found")
-        try:
-            md = read_model_description(str(path), validate=False)
-        except (zipfile.BadZipFile, KeyError, OSError, ValueError, Exception) as e:  # fmpy raises many kinds
-            raise FMUError(f"{where}: {path}: not a readable FMU ({_first_line(e)})") from None
-        if md.coSimulation is None:
-            raise FMUError(f"{where}: {path.name} is not a co-simulation FMU (model exchange only)")
+        md = read_fmu(path, where)
         self.fmi_version = md.fmiVersion
         self.model_description = md
+        # Co-simulation when the FMU has it; model exchange through CVode otherwise.
+        self.kind = kind if kind != "auto" else ("CS" if md.coSimulation is not None else "ME")
+        if (md.coSimulation if self.kind == "CS" else md.modelExchange) is None:
+            raise FMUError(f"{where}: {path.name} has no {'co-simulation' if self.kind == 'CS' else 'model exchange'} interface")
         variables = {v.name: v for v in md.modelVariables}
         in_vars = [_lookup(variables, name, ("input",), where, "input", path.name) for name in inputs]
         out_vars = [_lookup(variables, name, ("output", "local"), where, "output", path.name) for name in outputs]
+        for var, role in [(v, "input") for v in in_vars] + [(v, "output") for v in out_vars]:
+            if var.type not in REAL_TYPES:
+                raise FMUError(f"{where}: {path.name}: {role} {var.name!r} is {var.type}, expected a Real variable")
         start_vars = {}
         for name, value in (start_values or {}).items():
-            var = _lookup(variables, name, ("parameter", "input"), where, "parameter", path.name)
+            var = _lookup(variables, name, ("parameter", "input", "local", "output", "calculatedParameter",
+                                            "structuralParameter", "independent"), where, "parameter", path.name)
+            check_start_value(var, value, f"{where}.parameters.{name}", path.name)
             start_vars[var] = value
+        self.in_vars, self.out_vars = in_vars, out_vars
 
         self._tmpdir = tempfile.mkdtemp(prefix="cosim-fmu-")
         with zipfile.ZipFile(path) as archive:
             archive.extractall(self._tmpdir)
         self._log: list[str] = []
+        if self.kind == "ME":
+            self._init_model_exchange(md, path, where, start_vars, in_vars, out_vars, rtol)
+        else:
+            self._init_co_simulation(md, path, where, start_vars, in_vars, out_vars)
+        self._bind_scaling(input_scale, output_scale)
+
+    def _init_co_simulation(self, md, path, where, start_vars, in_vars, out_vars) -> None:
         identifier = md.coSimulation.modelIdentifier
         try:
             if md.fmiVersion.startswith("2"):
                 self._slave = FMU2Slave(guid=md.guid, unzipDirectory=self._tmpdir, modelIdentifier=identifier, instanceName=self.label)
-                # Our own logger, without fmpy's addLoggerProxy: the proxy has one process-wide
-                # target, which would dangle once this instance is gone. The logger is
-                # variadic in C; its fixed arguments still arrive, the message unformatted.
-                self._callbacks = fmi2CallbackFunctions()
-                self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log_fmi2)
-                self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-                self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-                self._slave.instantiate(callbacks=self._callbacks)
+                self._instantiate2()
                 self._slave.setupExperiment(startTime=0.0)
             else:
                 self._slave = FMU3Slave(guid=md.guid, unzipDirectory=self._tmpdir, modelIdentifier=identifier, instanceName=self.label)
@@ -98,12 +111,7 @@ class FMUModel:
             self.close()
             raise FMUError(f"{where}: {path.name} failed to initialise: {_first_line(e)}{self._last_log()}") from None
 
-        c_vr = ctypes.c_uint32
-        self._in_vr = (c_vr * len(in_vars))(*[v.valueReference for v in in_vars])
-        self._out_vr = (c_vr * len(out_vars))(*[v.valueReference for v in out_vars])
-        self.u = (ctypes.c_double * len(in_vars))()
-        self.y = (ctypes.c_double * len(out_vars))()
-        self._nu, self._ny = len(in_vars), len(out_vars)
+        self._arrays(in_vars, out_vars)
         dll, c = self._slave.dll, self._slave.component
         self._c = c
         if self.fmi_version.startswith("2"):
@@ -115,7 +123,151 @@ class FMUModel:
             self._last_time = ctypes.c_double()
             self._step_args = (True, *[ctypes.byref(f) for f in self._flags], ctypes.byref(self._last_time))
         self._check(self._get(c, self._out_vr, self._ny, self.y, *self._n_values(self._ny)), "get outputs", 0.0)
-        self.step = self._bind_step()
+        self._raw_step = self._bind_step()
+
+    def _instantiate2(self) -> None:
+        # Our own logger, without fmpy's addLoggerProxy: the proxy has one process-wide
+        # target, which would dangle once this instance is gone. The logger is
+        # variadic in C; its fixed arguments still arrive, the message unformatted.
+        self._callbacks = fmi2CallbackFunctions()
+        self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log_fmi2)
+        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self._slave.instantiate(callbacks=self._callbacks)
+
+    def _arrays(self, in_vars, out_vars) -> None:
+        c_vr = ctypes.c_uint32
+        self._in_vr = (c_vr * len(in_vars))(*[v.valueReference for v in in_vars])
+        self._out_vr = (c_vr * len(out_vars))(*[v.valueReference for v in out_vars])
+        self.u = (ctypes.c_double * len(in_vars))()
+        self.y = (ctypes.c_double * len(out_vars))()
+        self._nu, self._ny = len(in_vars), len(out_vars)
+        self._u_raw, self._y_raw = self.u, self.y  # what the FMU sees (before scaling)
+
+    def _bind_scaling(self, input_scale: float, output_scale: float) -> None:
+        """``u``/``y`` in the loop's units; the FMU sees ``input_scale·u[0]`` and its first
+        output is multiplied by ``output_scale`` (the other inputs and outputs as they are)."""
+        self.input_scale, self.output_scale = float(input_scale), float(output_scale)
+        if self.input_scale == 1.0 and self.output_scale == 1.0:
+            self.step = self._raw_step
+            return
+        raw_u, raw_y, raw_step = self.u, self.y, self._raw_step
+        self.u = u = (ctypes.c_double * self._nu)()
+        self.y = y = (ctypes.c_double * self._ny)()
+        ki, ko, nu, ny = self.input_scale, self.output_scale, self._nu, self._ny
+
+        def step(t: float, h: float) -> None:
+            raw_u[0] = ki * u[0]
+            for i in range(1, nu):
+                raw_u[i] = u[i]
+            raw_step(t, h)
+            y[0] = ko * raw_y[0]
+            for i in range(1, ny):
+                y[i] = raw_y[i]
+
+        self.step = step
+        for i in range(ny):
+            y[i] = raw_y[i]
+        y[0] = ko * raw_y[0]
+
+    def _init_model_exchange(self, md, path, where, start_vars, in_vars, out_vars, rtol) -> None:
+        from fmpy.fmi2 import FMU2Model
+        from fmpy.fmi3 import FMU3Model
+
+        identifier = md.modelExchange.modelIdentifier
+        fmi2 = md.fmiVersion.startswith("2")
+        try:
+            if fmi2:
+                self._slave = FMU2Model(guid=md.guid, unzipDirectory=self._tmpdir, modelIdentifier=identifier, instanceName=self.label)
+                self._instantiate2()
+                self._slave.setupExperiment(startTime=0.0)
+            else:
+                self._slave = FMU3Model(guid=md.guid, unzipDirectory=self._tmpdir, modelIdentifier=identifier, instanceName=self.label)
+                self._slave.instantiate(logMessage=self._log_fmi3)
+        except Exception as e:
+            self._cleanup()
+            raise FMUError(f"{where}: cannot load {path.name}: {_first_line(e)}{self._last_log()}") from None
+        self._loaded = True
+        fmu = self._slave
+        try:
+            self._apply_start_values(start_vars)
+            fmu.enterInitializationMode()
+            fmu.exitInitializationMode()
+            self._event_iteration(0.0)
+            fmu.enterContinuousTimeMode()
+        except Exception as e:
+            self.close()
+            raise FMUError(f"{where}: {path.name} failed to initialise: {_first_line(e)}{self._last_log()}") from None
+        self._arrays(in_vars, out_vars)
+        self._set = fmu.setReal if fmi2 else fmu.setFloat64
+        self._get = fmu.getReal if fmi2 else fmu.getFloat64
+        self.n_states = md.numberOfContinuousStates
+        from fmpy.sundials import CVodeSolver
+
+        class _HeldInput:  # the inputs are held over the step: nothing to apply inside it
+            def apply(self, t, **kwargs):
+                pass
+
+        self._solver = CVodeSolver(
+            nx=self.n_states, nz=md.numberOfEventIndicators, get_x=fmu.getContinuousStates,
+            set_x=fmu.setContinuousStates, get_dx=fmu.getDerivatives if fmi2 else fmu.getContinuousStateDerivatives,
+            get_z=fmu.getEventIndicators, get_nominals=fmu.getNominalsOfContinuousStates, set_time=fmu.setTime,
+            input=_HeldInput(), startTime=0.0, relativeTolerance=rtol, maxNumSteps=100000)
+        self._dx = (ctypes.c_double * max(1, self.n_states))()
+        self._read_outputs(0.0)
+        self._raw_step = self._me_step
+
+    def _event_iteration(self, t: float) -> None:
+        """Event mode until the discrete states settle; remembers the next time event."""
+        fmu = self._slave
+        update = fmu.newDiscreteStates if self.fmi_version.startswith("2") else fmu.updateDiscreteStates
+        for _ in range(1000):
+            needed, terminate, _, _, defined, next_time = update()
+            if terminate:
+                raise SimulationError(f"{self.label}: the FMU asked to terminate at t={t:.6g} s{self._last_log()}")
+            if not needed:
+                break
+        self._next_event = next_time if defined else math.inf
+
+    def _read_outputs(self, t: float) -> None:
+        fmu = self._slave
+        if self.n_states:  # evaluate the model at the final state (some FMUs compute outputs there)
+            (fmu.getDerivatives if self.fmi_version.startswith("2") else fmu.getContinuousStateDerivatives)(self._dx, self.n_states)
+        values = self._get(list(self._out_vr))
+        for i, v in enumerate(values):
+            self._y_raw[i] = v
+        if not all(math.isfinite(v) for v in values):
+            raise SimulationError(f"{self.label}: output is not finite after the step ending at t={t:.6g} s")
+
+    def _me_step(self, t: float, h: float) -> None:
+        """Hold ``u`` and integrate from ``t`` to ``t + h`` with CVode, through events."""
+        fmu, solver = self._slave, self._solver
+        try:
+            fmu.setTime(t)
+            self._set(list(self._in_vr), list(self._u_raw))
+            solver.reset(t)  # the held input jumps at t
+            end, time = t + h, t
+            while time < end - 1e-12 * max(1.0, abs(end)):
+                target = min(end, self._next_event)
+                state_event, _, time = solver.step(time, target)
+                fmu.setTime(time)
+                step_event = False
+                if self.model_description.modelExchange.needsCompletedIntegratorStep:
+                    step_event, terminate = fmu.completedIntegratorStep()
+                    if terminate:
+                        raise SimulationError(f"{self.label}: the FMU asked to terminate at t={time:.6g} s")
+                time_event = abs(time - self._next_event) <= 1e-12 * max(1.0, abs(time))
+                if state_event or time_event or step_event:
+                    fmu.enterEventMode()
+                    self._event_iteration(time)
+                    fmu.enterContinuousTimeMode()
+                    solver.reset(time)
+        except SimulationError:
+            raise
+        except Exception as e:
+            raise SimulationError(f"{self.label}: integration over [{t:.6g}, {t + h:.6g}] s failed: "
+                                  f"{_first_line(e)}{self._last_log()}") from None
+        self._read_outputs(t + h)
 
     # ------------------------------------------------------------------ hot path
 
@@ -149,9 +301,24 @@ class FMUModel:
 
     def set_inputs(self, t: float) -> None:
         """Write ``u`` to the FMU without stepping (outputs with direct feedthrough follow)."""
-        n = self._n_values(self._nu)
-        self._check(self._set(self._c, self._in_vr, self._nu, self.u, *n), "set inputs", t)
-        self._check(self._get(self._c, self._out_vr, self._ny, self.y, *self._n_values(self._ny)), "get outputs", t)
+        raw_u, raw_y = self._u_raw, self._y_raw
+        if raw_u is not self.u:
+            raw_u[0] = self.input_scale * self.u[0]
+            for i in range(1, self._nu):
+                raw_u[i] = self.u[i]
+        if self.kind == "ME":
+            self._set(list(self._in_vr), list(raw_u))
+            values = self._get(list(self._out_vr))
+            for i, v in enumerate(values):
+                raw_y[i] = v
+        else:
+            n = self._n_values(self._nu)
+            self._check(self._set(self._c, self._in_vr, self._nu, raw_u, *n), "set inputs", t)
+            self._check(self._get(self._c, self._out_vr, self._ny, raw_y, *self._n_values(self._ny)), "get outputs", t)
+        if raw_y is not self.y:
+            for i in range(self._ny):
+                self.y[i] = raw_y[i]
+            self.y[0] = self.output_scale * raw_y[0]
 
     # ------------------------------------------------------------------ housekeeping
 
@@ -199,6 +366,7 @@ class FMUModel:
     def close(self) -> None:
         if getattr(self, "_loaded", False):
             self._loaded = False
+            self._solver = None  # frees CVode before the library goes
             try:
                 self._slave.terminate()
             except Exception:
@@ -219,6 +387,77 @@ class FMUModel:
         self.close()
 
 
+REAL_TYPES = ("Real", "Float64", "Float32")
+
+
+def read_fmu(path: str | Path, where: str = ""):
+    """The model description of an FMU this host can run, after the pre-run checks: the
+    file is an FMU, FMI 2.0 or 3.0, co-simulation or model exchange, with a binary for
+    this platform. Raises FMUError naming ``where``."""
+    from fmpy import platform, platform_tuple
+
+    path = Path(path)
+    where = where or path.name
+    if not path.is_file():
+        raise FMUError(f"{where}: FMU file {str(path)!r} not found")
+    try:
+        from xml.etree import ElementTree
+
+        with zipfile.ZipFile(path) as archive:
+            version = ElementTree.fromstring(archive.read("modelDescription.xml")).get("fmiVersion") or "?"
+    except Exception as e:
+        raise FMUError(f"{where}: {path}: not a readable FMU ({_first_line(e)})") from None
+    if not (version.startswith("2.") or version.startswith("3.")):
+        raise FMUError(f"{where}: {path.name} is FMI {version}; supported are FMI 2.0 and 3.0 (re-export it as FMI 2 or 3)")
+    try:
+        md = read_model_description(str(path), validate=False)
+    except Exception as e:  # fmpy raises many kinds (zip, XML, attributes)
+        raise FMUError(f"{where}: {path}: not a readable FMU ({_first_line(e)})") from None
+    kinds = [k for k in (md.coSimulation, md.modelExchange) if k is not None]
+    if not kinds:
+        what = "scheduled execution only" if getattr(md, "scheduledExecution", None) is not None else "neither co-simulation nor model exchange"
+        raise FMUError(f"{where}: {path.name} is {what}; supported are co-simulation and model exchange")
+    folder = platform if version.startswith("2.") else platform_tuple
+    with zipfile.ZipFile(path) as archive:
+        names = archive.namelist()
+    kind = kinds[0]
+    binary = f"binaries/{folder}/{kind.modelIdentifier}.so"
+    if binary not in names:
+        have = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2 and n.split("/")[1]})
+        sources = any(n.startswith("sources/") and n.endswith(".c") for n in names)
+        hint = ("it has C sources: compile them with `fmpy compile` or re-export" if sources
+                else "re-export it for this platform")
+        raise FMUError(f"{where}: {path.name} has no binary for this platform ({binary} missing; it has "
+                       f"{', '.join(have) or 'no binaries'}); {hint}")
+    return md
+
+
+def check_start_value(var, value, where: str, fmu: str) -> None:
+    """A start value must go to a variable the importer may set before initialisation:
+    an input, or a non-constant parameter / variable with initial exact or approx."""
+    if var.variability == "constant":
+        raise FMUError(f"{where}: {fmu}: {var.name!r} is a constant and cannot be set")
+    if var.causality == "calculatedParameter":
+        raise FMUError(f"{where}: {fmu}: {var.name!r} is a calculated parameter (computed by the FMU from the others)")
+    if var.causality == "independent":
+        raise FMUError(f"{where}: {fmu}: {var.name!r} is the independent variable (time)")
+    if var.causality in ("output", "local") and (var.initial or "calculated") == "calculated":
+        raise FMUError(f"{where}: {fmu}: {var.name!r} is a {var.causality} the FMU calculates (no start value to set); "
+                       f"set a parameter or an input instead")
+    kind = var.type
+    if kind in REAL_TYPES:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise FMUError(f"{where}: {fmu}: {var.name!r} is {kind}, expected a finite number, got {value!r}")
+    elif kind == "Boolean":
+        if not isinstance(value, bool):
+            raise FMUError(f"{where}: {fmu}: {var.name!r} is Boolean, expected true or false, got {value!r}")
+    elif kind == "String":
+        if not isinstance(value, str):
+            raise FMUError(f"{where}: {fmu}: {var.name!r} is a String, expected text, got {value!r}")
+    elif isinstance(value, bool) or not isinstance(value, (int, float)) or int(value) != value:
+        raise FMUError(f"{where}: {fmu}: {var.name!r} is {kind}, expected an integer, got {value!r}")
+
+
 def variable_names(path: str | Path, causality: str | None = None) -> list[str]:
     md = read_model_description(str(path), validate=False)
     return [v.name for v in md.modelVariables if causality is None or v.causality == causality]
@@ -229,6 +468,8 @@ def _lookup(variables: dict, name: str, causalities: tuple[str, ...], where: str
     if var is None or var.causality not in causalities:
         candidates = [n for n, v in variables.items() if v.causality in causalities]
         close = difflib.get_close_matches(name, candidates, n=3)
+        if not close:  # a physical word may be in the description ("torque" for tau)
+            close = [n for n in candidates if name.lower() in (variables[n].description or "").lower()][:3]
         if var is not None:
             hint = f"it is a {var.causality}"
         elif close:

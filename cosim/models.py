@@ -1,6 +1,8 @@
 """Built-in models: the paper's plant and controller as instances of the project's LTI FMU.
 
-``fmu:`` in an experiment is either one of these names or a path to an ``.fmu``. A built-in
+``fmu:`` in an experiment is either one of these names or a path to an ``.fmu`` (a
+third-party FMU: :func:`resolve` checks it before the run, :func:`with_linear_model`
+gives it the LTI model the wave variables need, :func:`open_endpoint` loads either kind). A built-in
 is the generic ``ncs_lti`` FMU (``fmus/``) with its matrices as start values; its
 ``parameters`` are the matrices ``A, B, C, D, Bw, x0`` (a scalar stands for a 1×1 matrix).
 
@@ -18,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ConfigError, FMUError
+from .errors import ConfigError, CosimError, FMUError
 from .experiment import Endpoint
 
 BUILTIN_MODELS: dict[str, dict[str, Any]] = {
@@ -51,14 +53,25 @@ class ResolvedEndpoint:
     input: str
     output: str
     disturbance_input: str | None
-    lti: LTI | None  # known for built-ins, None for third-party FMUs
+    lti: LTI | None  # known for built-ins; for third-party FMUs set by :func:`with_linear_model`
+    input_scale: float = 1.0
+    output_scale: float = 1.0
+    states: tuple[str, ...] = ()  # variables holding x, read as extra outputs by the b blocks
+    spec: Endpoint | None = None
+    where: str = ""
+    role: str = "plant"
+
+    @property
+    def third_party(self) -> bool:
+        return self.spec is not None and self.spec.fmu not in BUILTIN_MODELS
 
 
 def resolve(spec: Endpoint, where: str, role: str) -> ResolvedEndpoint:
     """Turn an endpoint of the experiment into an FMU file and its start values.
 
     ``where`` is the field path for messages (e.g. ``loops.0.plant``); ``role`` is
-    ``plant`` or ``controller``.
+    ``plant`` or ``controller``. A third-party FMU passes the pre-run checks here (FMI
+    version, kind, platform binary, every named variable's causality), before anything runs.
     """
     if spec.fmu in BUILTIN_MODELS:
         lti = builtin_lti(spec, where)
@@ -76,7 +89,9 @@ def resolve(spec: Endpoint, where: str, role: str) -> ResolvedEndpoint:
             if not lti.Bw.shape[1]:
                 raise ConfigError(f"{where}.disturbance: model {spec.fmu!r} has no disturbance input (set parameters.Bw)")
             dist = spec.disturbance.input or "w[1]"
-        return ResolvedEndpoint(path, start, spec.input or "u[1]", spec.output or default_out, dist, lti)
+        states = tuple(f"x[{j + 1}]" for j in range(lti.A.shape[0]))
+        return ResolvedEndpoint(path, start, spec.input or "u[1]", spec.output or default_out, dist, lti,
+                                spec.input_scale, spec.output_scale, states, spec, where, role)
 
     path = Path(spec.fmu).expanduser()
     if path.suffix.lower() != ".fmu":
@@ -86,13 +101,109 @@ def resolve(spec: Endpoint, where: str, role: str) -> ResolvedEndpoint:
         raise FMUError(f"{where}.fmu: FMU file {str(path)!r} not found")
     for field in ("input", "output"):
         if getattr(spec, field) is None:
-            raise ConfigError(f"{where}.{field}: required for a third-party FMU (see `cosim inspect`)")
+            raise ConfigError(f"{where}.{field}: required for a third-party FMU (see `cosim inspect {spec.fmu}`)")
     dist = None
     if spec.disturbance is not None:
         if spec.disturbance.input is None:
-            raise ConfigError(f"{where}.disturbance.input: required for a third-party FMU")
+            raise ConfigError(f"{where}.disturbance.input: required for a third-party FMU (see `cosim inspect {spec.fmu}`)")
         dist = spec.disturbance.input
-    return ResolvedEndpoint(path, dict(spec.parameters), spec.input, spec.output, dist, None)
+    check_variables(path, spec, where, dist)
+    return ResolvedEndpoint(path, dict(spec.parameters), spec.input, spec.output, dist, None,
+                            spec.input_scale, spec.output_scale, tuple(spec.states or ()), spec, where, role)
+
+
+def check_variables(path: Path, spec: Endpoint, where: str, disturbance: str | None) -> None:
+    """input/output/disturbance/states/parameters exist with the right causality (closest
+    names suggested) and the start values fit their variables; FMUError naming the field."""
+    from .fmu import _lookup, check_start_value, read_fmu, REAL_TYPES
+
+    md = read_fmu(path, f"{where}.fmu")
+    variables = {v.name: v for v in md.modelVariables}
+    wanted = [("input", spec.input, ("input",)), ("output", spec.output, ("output", "local"))]
+    if disturbance:
+        wanted.append(("disturbance.input", disturbance, ("input",)))
+    wanted += [(f"states.{i}", name, ("local", "output")) for i, name in enumerate(spec.states or [])]
+    for field, name, causalities in wanted:
+        role = "input" if causalities == ("input",) else ("state" if field.startswith("states") else "output")
+        var = _lookup(variables, name, causalities, f"{where}.{field}", role, path.name)
+        if var.type not in REAL_TYPES:
+            raise FMUError(f"{where}.{field}: {path.name}: {name!r} is {var.type}, expected a Real variable")
+    settable = ("parameter", "structuralParameter", "input")
+    for name, value in spec.parameters.items():
+        var = variables.get(name)
+        if var is None:
+            var = _lookup(variables, name, settable, f"{where}.parameters", "parameter", path.name)
+        check_start_value(var, value, f"{where}.parameters.{name}", path.name)
+
+
+def check_sampling(ep: ResolvedEndpoint, policy: str, where: str) -> None:
+    """Adaptive sampling changes the communication step: refuse an FMU that cannot take it."""
+    if policy != "adaptive" or not ep.third_party:
+        return
+    from .fmu import read_fmu
+
+    md = read_fmu(ep.path, f"{ep.where}.fmu")
+    cs = md.coSimulation
+    if cs is not None and not cs.canHandleVariableCommunicationStepSize:
+        raise ConfigError(f"{where}: {ep.path.name} declares canHandleVariableCommunicationStepSize=false, but "
+                          f"sampling.policy adaptive changes the step every update; use sampling.policy: fixed "
+                          f"(or re-export the FMU with variable step support)")
+
+
+def linear_model(ep: ResolvedEndpoint):
+    """The :class:`cosim.linearize.Linearization` of a third-party endpoint (cached)."""
+    from .linearize import linearize
+
+    spec = ep.spec
+    o = spec.linearization
+    return linearize(ep.path, ep.input, ep.output, ep.disturbance_input, ep.start_values, list(ep.states) or None,
+                     o.method, o.amplitude, o.step, o.samples, o.order, ep.input_scale, ep.output_scale, ep.where)
+
+
+def with_linear_model(ep: ResolvedEndpoint, why: str) -> ResolvedEndpoint:
+    """``ep`` with ``lti`` (and ``states``) from linearization, for the wave variables' b
+    block; ConfigError saying why when the model's state cannot be read."""
+    import dataclasses
+
+    if ep.lti is not None:
+        return ep
+    what = f"{ep.where}.fmu: {why} need the {ep.role}'s IPESH response C_d x(k)"
+    if ep.role == "controller":
+        raise ConfigError(f"{what}; a third-party controller FMU gives its output at the step's end, not the "
+                          f"step average IPESH needs: use a built-in controller or wave.enabled: false")
+    try:
+        lin = linear_model(ep)
+    except CosimError as e:
+        raise ConfigError(f"{what}, and its linearization failed: {e}") from None
+    if not lin.states:
+        raise ConfigError(f"{what}: {ep.path.name} is co-simulation only and its states are unknown (identified "
+                          f"as a black box); name them in {ep.where}.states, or set wave.enabled: false")
+    op = lin.operating_point
+    if any(abs(v) > 1e-9 for v in op["x"] + op["y"]):
+        raise ConfigError(f"{what}: the b block uses the linear model about x = 0, y = 0, but {ep.path.name} starts "
+                          f"at x = {op['x']}, y = {op['y']}; set wave.enabled: false")
+    return dataclasses.replace(ep, lti=lin.lti, states=lin.states)
+
+
+def open_endpoint(loop, role: str, where: str):
+    """Resolve, check and load one end of a loop: (FMUModel, ResolvedEndpoint).
+
+    The model's outputs are (output, states...) with wave variables on, (output) otherwise;
+    its inputs (input[, disturbance]). What :func:`cosim.run.load_models` does per endpoint.
+    """
+    from .fmu import FMUModel
+
+    spec = getattr(loop, role)
+    ep = resolve(spec, where, role)
+    check_sampling(ep, loop.sampling.policy, f"{where.rsplit('.', 1)[0]}.sampling.policy")
+    inputs = [ep.input] + ([ep.disturbance_input] if ep.disturbance_input else [])
+    outputs = [ep.output]
+    if loop.wave.enabled:
+        ep = with_linear_model(ep, "wave variables")
+        outputs += list(ep.states)
+    model = FMUModel(ep.path, inputs, outputs, ep.start_values, label=f"{loop.name}.{role}", where=where,
+                     input_scale=ep.input_scale, output_scale=ep.output_scale)
+    return model, ep
 
 
 def builtin_lti(spec: Endpoint, where: str) -> LTI:

@@ -12,6 +12,7 @@ reason, or still in the network.
 from __future__ import annotations
 
 import heapq
+import math
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -71,6 +72,7 @@ class NetworkFederate:
     """What both kinds share: the flows and their end-to-end accounting."""
 
     name = "network"
+    kind = "ideal"  # the experiment's network.kind (or "trace"), for the report
 
     def __init__(self, rti: RTI, on_packet: PacketHook | None = None) -> None:
         self.rti = rti
@@ -94,6 +96,24 @@ class NetworkFederate:
     def summary(self, duration: float) -> dict:
         """Network-wide figures beyond the flows' (links, airtime); none for simple channels."""
         return {}
+
+    def stats(self, duration: float) -> dict:
+        """The counters the report is computed from, as written to ``/network/stats``."""
+        return {"t": duration, "kind": self.kind, "flows": [flow_stats(f) for f in self.flows], **self.summary(duration)}
+
+
+def flow_stats(flow: Flow) -> dict:
+    import numpy as np
+
+    d = flow.delays
+    return {
+        "name": flow.name, "loop": flow.loop, "src": flow.src, "dst": flow.dst, "path": list(flow.path),
+        "sent": flow.sent, "delivered": flow.delivered, "dropped_by_reason": dict(sorted(flow.dropped.items())),
+        # an exact sum: a loop's mean delay over its two flows is then the same from any order
+        "delay_sum": math.fsum(d),
+        "delay_p95": float(np.percentile(d, 95)) if d else None,
+        "delay_max": max(d) if d else None,
+    }
 
 
 class ChannelFederate(NetworkFederate):
@@ -140,6 +160,8 @@ class PacketFederate(NetworkFederate):
     through t, and every packet that reached its destination goes to the receiving endpoint
     stamped t. Packets from the endpoints are sent into the network at their grant time.
     """
+
+    kind = "packet"
 
     def __init__(self, rti: RTI, network, packet_size: int, on_packet: PacketHook | None = None) -> None:
         super().__init__(rti, on_packet)

@@ -24,7 +24,6 @@ from typing import Any
 import numpy as np
 
 from .loop import LoopRecord
-from .network_federate import Flow
 
 
 def _num(x: float | None, digits: int = 10) -> float | None:
@@ -33,60 +32,82 @@ def _num(x: float | None, digits: int = 10) -> float | None:
     return float(f"{x:.{digits}g}")
 
 
-def flow_summary(flow: Flow) -> dict[str, Any]:
-    d = np.asarray(flow.delays)
+def flow_summary(f: dict) -> dict[str, Any]:
+    """A flow of ``report.json`` from its ``/network/stats`` counters."""
+    n = f["delivered"]
     return {
-        "name": flow.name,
-        "loop": flow.loop,
-        "src": flow.src,
-        "dst": flow.dst,
-        "path": list(flow.path),
-        "sent": flow.sent,
-        "delivered": flow.delivered,
-        "dropped": flow.lost,
-        "dropped_by_reason": dict(sorted(flow.dropped.items())),
-        "delay_mean": _num(float(d.mean())) if d.size else None,
-        "delay_p95": _num(float(np.percentile(d, 95))) if d.size else None,
-        "delay_max": _num(float(d.max())) if d.size else None,
+        "name": f["name"],
+        "loop": f["loop"],
+        "src": f["src"],
+        "dst": f["dst"],
+        "path": list(f["path"]),
+        "sent": f["sent"],
+        "delivered": n,
+        "dropped": sum(f["dropped_by_reason"].values()),
+        "dropped_by_reason": dict(sorted(f["dropped_by_reason"].items())),
+        "delay_mean": _num(f["delay_sum"] / n) if n else None,
+        "delay_p95": _num(f["delay_p95"]),
+        "delay_max": _num(f["delay_max"]),
     }
 
 
-def build_report(experiment, records: list[LoopRecord], flows: list[Flow], simulated: float, status: str,
-                 error: str | None, network_summary: dict | None = None) -> dict[str, Any]:
-    net = experiment.network
+def report_header(resolved: dict) -> dict[str, Any]:
+    """What the report takes from the experiment, read from its JSON dump (``model_dump(mode="json")``,
+    also the trace's metadata ``experiment.resolved``): the same dict in the run and the replay."""
+    net = resolved["network"]
+    return {"experiment": resolved["name"], "seed": resolved["seed"], "duration": resolved["duration"],
+            "metrics_from": resolved["reference"]["period"], "capacity": net["capacity"], "packet_size": net["packet_size"]}
+
+
+def build_report(header: dict, records: list[LoopRecord], stats: dict, simulated: float, status: str,
+                 error: str | None, adaptation: dict | None = None) -> dict[str, Any]:
+    """The report, from :func:`report_header`, the loops' samples and the network's counters
+    (``NetworkFederate.stats``).
+
+    The one computation behind both ``cosim run`` and ``cosim replay``: the replay rebuilds
+    the same inputs from the trace (floats round-trip exactly through JSON), so it gives a
+    byte-identical ``report.json``.
+    """
+    flows = stats["flows"]
     loops = []
     for rec in records:
-        mine = [f for f in flows if f.loop == rec.name]
-        delays = np.concatenate([np.asarray(f.delays) for f in mine]) if mine else np.zeros(0)
-        sent = sum(f.sent for f in mine)
+        mine = [f for f in flows if f["loop"] == rec.name]
+        delivered = sum(f["delivered"] for f in mine)
+        sent = sum(f["sent"] for f in mine)
+        lost = sum(sum(f["dropped_by_reason"].values()) for f in mine)
         half = [T for t, T in zip(rec.t, rec.T) if t >= simulated / 2] or rec.T
         loops.append({
             "name": rec.name,
             "tracking_error": _num(rec.tracking_error),
             "sampling_time": _num(float(np.median(half))) if half else None,
-            "delay": _num(float(delays.mean())) if delays.size else None,
-            "loss": _num(sum(f.lost for f in mine) / sent) if sent else None,
+            "delay": _num(math.fsum(f["delay_sum"] for f in mine) / delivered) if delivered else None,
+            "loss": _num(lost / sent) if sent else None,
             "samples": len(rec.t),
         })
-    bits = 8 * net.packet_size * sum(f.sent for f in flows)
-    return {
-        "experiment": experiment.name,
+    capacity = header["capacity"]
+    bits = 8 * header["packet_size"] * sum(f["sent"] for f in flows)
+    extra = {k: v for k, v in stats.items() if k not in ("t", "kind", "flows")}
+    report = {
+        "experiment": header["experiment"],
         "status": status,
         "error": error,
-        "seed": experiment.seed,
-        "duration": experiment.duration,
+        "seed": header["seed"],
+        "duration": header["duration"],
         "simulated": _num(simulated),
-        "metrics_from": _num(experiment.reference.period),
+        "metrics_from": _num(header["metrics_from"]),
         "loops": loops,
         "network": {
-            "kind": net.kind,
-            "capacity": net.capacity,
-            "packet_size": net.packet_size,
-            "utilization": _num(bits / simulated / net.capacity) if simulated > 0 else None,
+            "kind": stats["kind"],
+            "capacity": capacity,
+            "packet_size": header["packet_size"],
+            "utilization": _num(bits / simulated / capacity) if simulated > 0 else None,
             "flows": [flow_summary(f) for f in flows],
-            **(network_summary or {}),
+            **extra,
         },
     }
+    if adaptation is not None:
+        report["adaptation"] = adaptation
+    return report
 
 
 def _fmt(x: Any, spec: str = ".4g") -> str:

@@ -9,6 +9,7 @@ target always holds one whole run.
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import signal
@@ -24,20 +25,21 @@ import yaml
 
 from network import FixedChannel, IdealChannel
 
-from .errors import ConfigError, CosimError, SimulationError
+from .errors import CosimError, SimulationError
 from .experiment import Experiment
 from .fmu import FMUModel
 from .cross_layer import AdaptiveSampling, CrossLayerFederate, LoopState
 from .loop import ControllerNode, LoopRecord, PlantNode, WaveControllerNode, WavePlantNode, _Port
-from .models import ResolvedEndpoint, resolve
+from .models import ResolvedEndpoint, open_endpoint
 from .network_federate import ChannelFederate, NetworkFederate, PacketFederate
 from .packet_network import add_loop_flows, build_network
-from .report import build_report, write_report
+from .report import build_report, report_header, write_report
 from .rti import RTI
 from .sampling import FixedSampling, SamplingClock
 from .signals import ReferenceSignal, WhiteNoise
 from .wave import ControllerSide, PlantSide
-from .trace import LOOP_FORMAT, LOOP_SCHEMA, LOOP_TOPIC, PACKET_FORMAT, PACKET_SCHEMA, PACKET_TOPIC, TraceWriter, package_versions
+from .trace import (LOOP_FORMAT, LOOP_SCHEMA, LOOP_TOPIC, PACKET_FORMAT, PACKET_SCHEMA, PACKET_TOPIC, STATS_SCHEMA,
+                    STATS_TOPIC, STATUS_SCHEMA, STATUS_TOPIC, TraceWriter, package_versions)
 
 # Independent random streams, one per purpose, all from the experiment's seed.
 STREAM_NETWORK, STREAM_DISTURBANCE = 0, 1
@@ -76,17 +78,7 @@ def load_models(experiment: Experiment, stack: ExitStack) -> list[tuple[tuple[FM
     for i, loop in enumerate(experiment.loops):
         models = []
         for role in ("plant", "controller"):
-            spec = getattr(loop, role)
-            where = f"loops.{i}.{role}"
-            ep = resolve(spec, where, role)
-            inputs = [ep.input] + ([ep.disturbance_input] if ep.disturbance_input else [])
-            outputs = [ep.output]
-            if loop.wave.enabled:
-                if ep.lti is None:
-                    raise ConfigError(f"{where}.fmu: wave variables need the IPESH response of a built-in model; "
-                                      f"set loops.{i}.wave.enabled: false for a third-party FMU")
-                outputs += [f"x[{j + 1}]" for j in range(ep.lti.A.shape[0])]
-            model = FMUModel(ep.path, inputs, outputs, ep.start_values, label=f"{loop.name}.{role}", where=where)
+            model, ep = open_endpoint(loop, role, f"loops.{i}.{role}")
             stack.callback(model.close)
             models.append((model, ep))
         pairs.append(tuple(models))
@@ -94,10 +86,11 @@ def load_models(experiment: Experiment, stack: ExitStack) -> list[tuple[tuple[FM
 
 
 def build(experiment: Experiment, pairs: list[tuple[FMUModel, FMUModel]], trace: TraceWriter | None,
-          check_only: bool = False) -> Scenario:
+          check_only: bool = False, network_from=None) -> Scenario:
     """Assemble the federates; ``check_only`` stops before the cross-layer algorithm (whose
     utilities and model solves cost a fraction of a second; an input error there still
-    leaves ``out`` untouched, see :func:`run_experiment`)."""
+    leaves ``out`` untouched, see :func:`run_experiment`). ``network_from`` (a
+    :class:`cosim.trace_network.RecordedNetwork`) replaces the network by a recorded one."""
     rti = RTI()
     net = experiment.network
     on_packet = None
@@ -107,17 +100,22 @@ def build(experiment: Experiment, pairs: list[tuple[FMUModel, FMUModel]], trace:
         def on_packet(event, t, flow, seq, delay, reason, link, _w=trace.write, _c=channel_id, _f=PACKET_FORMAT):
             _w(_c, t, _f % (t, event.encode(), flow.encode(), seq, delay, reason.encode(), link.encode()))
 
-    if net.kind == "packet":
+    if network_from is not None:
+        from .trace_network import TraceNetworkFederate
+
+        network = TraceNetworkFederate(rti, network_from, on_packet)
+    elif net.kind == "packet":
         network = PacketFederate(rti, build_network(experiment, STREAM_NETWORK), net.packet_size, on_packet)
     else:
         channel = IdealChannel() if net.kind == "ideal" else FixedChannel(net.delay, net.loss, rng(experiment.seed, STREAM_NETWORK))
         network = ChannelFederate(rti, channel, on_packet)
+        network.kind = net.kind
     network_handle = rti.join(network)
     reference = ReferenceSignal(experiment.reference)
     records = []
     adaptive = []
     for i, (loop, ((plant_model, plant_ep), (controller_model, controller_ep))) in enumerate(zip(experiment.loops, pairs)):
-        if net.kind == "packet":
+        if net.kind == "packet" and network_from is None:
             sensor, control = add_loop_flows(network, experiment, i)
         else:
             plant_node = loop.plant.node or f"{loop.name}.plant"
@@ -190,27 +188,46 @@ def run_experiment(
     source_text: str = "",
     progress: bool = True,
     plots: bool = True,
+    network_from: str | Path | None = None,
+    live=None,
 ) -> dict[str, Any]:
     """Run an experiment, write ``trace.mcap``, ``report.json``, ``report.md`` and the plots
     into ``out``; return the report. Bad input raises :class:`CosimError` before ``out`` is
-    touched; a failure during the run is reported in the files and re-raised."""
+    touched; a failure during the run is reported in the files and re-raised.
+
+    ``live``: a :class:`cosim.live.LivePublisher` that gets every trace message as it is
+    written (the caller closes it).
+    ``network_from``: a trace recorded at level ``packets``, whose per-packet delays and
+    losses replace the network (:mod:`cosim.trace_network`)."""
     out = Path(out)
     check_out_dir(out)
+    recorded = None
+    if network_from is not None:
+        from .trace_network import load_recorded_network
+
+        recorded = load_recorded_network(network_from, experiment)
     with ExitStack() as stack:
         pairs = load_models(experiment, stack)
-        build(experiment, pairs, None, check_only=True)  # every network error surfaces before `out` is touched
+        build(experiment, pairs, None, check_only=True, network_from=recorded)  # every network error surfaces before `out` is touched
         out.parent.mkdir(parents=True, exist_ok=True)
         work = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
         trace = None
         started = False
         try:
+            resolved = experiment.model_dump(mode="json")
             if experiment.trace.level != "off":
                 meta = {
-                    "experiment": {"name": experiment.name, "yaml": source_text or yaml.safe_dump(experiment.model_dump(mode="json"), sort_keys=False), "seed": str(experiment.seed)},
+                    # `resolved`: the experiment as run (overrides applied), for `cosim replay`
+                    "experiment": {"name": experiment.name, "yaml": source_text or yaml.safe_dump(experiment.model_dump(mode="json"), sort_keys=False),
+                                   "seed": str(experiment.seed), "resolved": json.dumps(resolved)},
                     "versions": package_versions(),
                 }
                 trace = stack.enter_context(TraceWriter(work / "trace.mcap", meta))
-            scenario = build(experiment, pairs, trace)
+            if live is not None:  # every message to the viewers too (cosim.live)
+                from .live import Tee
+
+                trace = Tee(trace, live) if trace is not None else Tee(live)
+            scenario = build(experiment, pairs, trace, network_from=recorded)
             status, error, raised = "completed", None, None
             started = True
             try:
@@ -220,12 +237,14 @@ def run_experiment(
             except KeyboardInterrupt as e:
                 status, error, raised = "interrupted", "interrupted by the user", e
             simulated = scenario.rti.now[0] if status != "completed" else experiment.duration
-            if trace is not None:
+            stats = scenario.network.stats(simulated)
+            adaptation = scenario.cross_layer.summary() if scenario.cross_layer is not None else None
+            if trace is not None:  # what the report needs beyond the loops' samples (cosim replay)
+                trace.write_json(trace.channel(STATS_TOPIC, STATS_SCHEMA), simulated, stats)
+                trace.write_json(trace.channel(STATUS_TOPIC, STATUS_SCHEMA), simulated,
+                                 {"t": simulated, "status": status, "error": error, "simulated": simulated, "adaptation": adaptation})
                 trace.close()
-            report = build_report(experiment, scenario.records, scenario.network.flows, simulated, status, error,
-                                  scenario.network.summary(simulated))
-            if scenario.cross_layer is not None:
-                report["adaptation"] = scenario.cross_layer.summary()
+            report = build_report(report_header(resolved), scenario.records, stats, simulated, status, error, adaptation)
             write_report(report, scenario.records, work, plots=plots and status != "interrupted")
         except BaseException:
             if trace is not None:

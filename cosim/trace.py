@@ -1,7 +1,11 @@
 """MCAP traces: JSON messages on JSON Schema channels, written as the run goes.
 
-One channel per loop (``/loops/<name>``: r, y, error, u, w, T at every sampling instant) and,
-at trace level ``packets``, one for packet events (``/network/packets``). Any numeric field
+One channel per loop (``/loops/<name>``: r, y, error, u, w, T at every sampling instant),
+the cross-layer algorithm's ``/adaptation/*`` (adaptive runs), at trace level ``packets``
+one for packet events (``/network/packets``), and once when the run ends — completed,
+failed or interrupted — ``/network/stats`` (the flows' and links' counters) and
+``/run/status``: with the loops' samples, what ``cosim replay`` needs to recompute the
+report exactly (:mod:`cosim.replay`). Any numeric field
 plots directly against log time in Foxglove, Lichtblick or PlotJuggler, and the ``mcap``
 Python reader decodes them with its JSON decoder. The experiment YAML, the seed and the
 package versions are in the file's metadata. Messages are formatted with ``bytes %``
@@ -16,6 +20,7 @@ from importlib import metadata as importlib_metadata
 from pathlib import Path
 from typing import BinaryIO
 
+from mcap.decoder import DecoderFactory
 from mcap.writer import CompressionType, Writer
 
 LOOP_TOPIC = "/loops/{}"
@@ -57,7 +62,62 @@ PACKET_SCHEMA = {
 }
 PACKET_FORMAT = b'{"t":%r,"event":"%s","flow":"%s","seq":%d,"delay":%r,"reason":"%s","link":"%s"}'
 
+STATS_TOPIC = "/network/stats"
+STATUS_TOPIC = "/run/status"
+
+_DELAYS = {"type": ["number", "null"]}
+STATS_SCHEMA = {
+    "title": "cosim.NetworkStats",
+    "description": "The network's counters when the run ended (one message, at t = simulated time)",
+    "type": "object",
+    "properties": {
+        "t": {"type": "number", "description": "simulated time [s]"},
+        "kind": {"type": "string", "enum": ["ideal", "fixed", "packet", "trace"]},
+        "flows": {"type": "array", "items": {
+            "type": "object",
+            "properties": {
+                "name": {"type": "string"}, "loop": {"type": "string"}, "src": {"type": "string"},
+                "dst": {"type": "string"}, "path": {"type": "array", "items": {"type": "string"}},
+                "sent": {"type": "integer"}, "delivered": {"type": "integer"},
+                "dropped_by_reason": {"type": "object", "additionalProperties": {"type": "integer"}},
+                "delay_sum": {"type": "number", "description": "exact (fsum) sum of the delivered packets' delays [s]"},
+                "delay_p95": _DELAYS, "delay_max": _DELAYS,
+            },
+            "required": ["name", "loop", "src", "dst", "path", "sent", "delivered", "dropped_by_reason",
+                         "delay_sum", "delay_p95", "delay_max"],
+        }},
+        "mac": {"type": "string", "description": "packet network: the MAC"},
+        "airtime": {"type": ["number", "null"], "description": "packet network: fraction of time the channel was busy"},
+        "in_network": {"type": "integer", "description": "packets still in the network"},
+        "links": {"type": "array", "description": "packet network: links that carried traffic, as in report.json",
+                  "items": {"type": "object"}},
+        "network_from": {"type": "string", "description": "trace network: the recording it replays"},
+    },
+    "required": ["t", "kind", "flows"],
+}
+STATUS_SCHEMA = {
+    "title": "cosim.RunStatus",
+    "description": "How the run ended (one message, at t = simulated time)",
+    "type": "object",
+    "properties": {
+        "t": {"type": "number", "description": "simulated time [s]"},
+        "status": {"type": "string", "enum": ["completed", "failed", "interrupted"]},
+        "error": {"type": ["string", "null"]},
+        "simulated": {"type": "number", "description": "simulated time reached [s]"},
+        "adaptation": {"type": ["object", "null"], "description": "final state of the cross-layer algorithm, as in report.json"},
+    },
+    "required": ["t", "status", "error", "simulated", "adaptation"],
+}
+
 LEVELS = ("off", "signals", "packets")
+
+
+class JsonDecoderFactory(DecoderFactory):
+    """Decodes this trace's messages for ``mcap.reader.make_reader(f, decoder_factories=[...])``
+    (mcap 1.6 ships no JSON decoder; JSON needs nothing beyond ``json.loads``)."""
+
+    def decoder_for(self, message_encoding, schema):
+        return json.loads if message_encoding == "json" else None
 
 
 def package_versions() -> dict[str, str]:
@@ -96,6 +156,10 @@ class TraceWriter:
         ns = int(t * 1e9)
         self._writer.add_message(channel, ns, data, ns)
         self.count += 1
+
+    def write_json(self, channel: int, t: float, record: dict) -> None:
+        """A message written once (end of run): json.dumps, exact for floats (repr)."""
+        self.write(channel, t, json.dumps(record).encode())
 
     def close(self) -> None:
         if not self.closed:

@@ -45,7 +45,7 @@ from scipy.interpolate import CubicHermiteSpline
 from scipy.linalg import solve_continuous_lyapunov, solve_discrete_lyapunov
 from scipy.optimize import brentq
 
-from .errors import ConfigError
+from .errors import ConfigError, CosimError
 
 PACKET_BITS = 8 * 260  # the paper's 260-byte packets
 
@@ -438,35 +438,101 @@ def concavity(u: LoopUtility, n: int = 1000) -> Concavity:
 # -------------------------------------------------------------------- experiments
 
 
-def loop_utility(experiment, i: int, **options: Any) -> LoopUtility:
-    """The :class:`LoopUtility` of loop ``i`` of an experiment (built-in models only).
+def loop_utility(experiment, i: int, **options: Any):
+    """The utility of loop ``i`` of an experiment: :class:`LoopUtility` from the models, or
+    :class:`TableUtility` from the loop's ``utility`` table.
 
-    L = 8 × ``network.packet_size``; Q = ``plant.disturbance.psd`` (1 if absent or 0: U does
-    not depend on the scale of Q); only the loop's first input and output are used, as in
-    ``cosim/loop.py``. ``options`` go to :class:`LoopUtility`.
+    A built-in model gives its matrices; a third-party FMU its linearization around the
+    operating point (:mod:`cosim.linearize`). L = 8 × ``network.packet_size``;
+    Q = ``plant.disturbance.psd`` (1 if absent or 0: U does not depend on the scale of Q);
+    only the loop's first input and output are used, as in ``cosim/loop.py``. ``options``
+    go to :class:`LoopUtility`.
     """
-    from .models import BUILTIN_MODELS, builtin_lti
+    from .models import BUILTIN_MODELS, builtin_lti, check_sampling, linear_model, resolve
 
     loop = experiment.loops[i]
     where = f"loops.{i}"
+    options.setdefault("packet_bits", 8 * experiment.network.packet_size)
+    if loop.utility is not None:
+        return TableUtility(loop.utility.periods, loop.utility.values, packet_bits=options["packet_bits"], name=loop.name)
     lti = {}
     for role in ("plant", "controller"):
         spec = getattr(loop, role)
-        if spec.fmu not in BUILTIN_MODELS:
-            raise ConfigError(f"{where}.{role}.fmu: the utility function needs the model's matrices; "
-                              f"{spec.fmu!r} is a third-party FMU (use a built-in model, or build "
-                              f"LoopUtility from the matrices)")
-        lti[role] = builtin_lti(spec, f"{where}.{role}")
+        if spec.fmu in BUILTIN_MODELS:
+            lti[role] = builtin_lti(spec, f"{where}.{role}")
+            continue
+        try:
+            ep = resolve(spec, f"{where}.{role}", role)
+        except CosimError as e:
+            raise ConfigError(f"{e} (the utility function needs an LTI model of this third-party FMU)") from None
+        check_sampling(ep, loop.sampling.policy, f"{where}.sampling.policy")
+        try:
+            lti[role] = linear_model(ep).lti
+        except ConfigError:
+            raise
+        except Exception as e:
+            raise ConfigError(f"{where}.{role}.fmu: the utility function needs an LTI model of {spec.fmu!r} and "
+                              f"its linearization failed ({e}); give {where}.utility: {{periods: [...], values: [...]}}") from None
     p, c = lti["plant"], lti["controller"]
     plant = (p.A, p.B[:, :1], p.C[:1], p.D[:1, :1], p.Bw if p.Bw.shape[1] else None)
     controller = (c.A, c.B[:, :1], c.C[:1], c.D[:1, :1])
     d = loop.plant.disturbance
     Q = d.psd if d is not None and d.psd > 0 else 1.0
-    options.setdefault("packet_bits", 8 * experiment.network.packet_size)
     try:
         return LoopUtility(plant, controller, Q, name=loop.name, **options)
     except ValueError as e:
         raise ConfigError(f"{where}: utility function: {e}") from None
+
+
+class TableUtility:
+    """U(z) from a user's table of (T, U): the least-squares fit U = 1 − c·T^p (c, p > 0).
+
+    That form is increasing and concave in z = L/T for every c, p > 0 (what the rate update
+    needs), tends to 1 as T → 0 like eq. 13, and has U'^{-1} in closed form.
+    """
+
+    def __init__(self, periods, values, *, packet_bits: float = PACKET_BITS, name: str = "") -> None:
+        T, U = np.asarray(periods, float), np.asarray(values, float)
+        if np.any(U >= 1) or np.any(U <= 0):
+            raise ConfigError(f"{name}: utility values must lie in (0, 1) to fit U = 1 − c·T^p, got {U.tolist()}")
+        slope, intercept = np.polyfit(np.log(T), np.log(1 - U), 1)
+        if slope <= 0:
+            raise ConfigError(f"{name}: utility values must decrease as the period grows, got {U.tolist()} at {T.tolist()}")
+        self.name, self.packet_bits = name, float(packet_bits)
+        self.c, self.p = float(math.exp(intercept)), float(slope)
+        fit = 1 - self.c * T**self.p
+        self.fit_error = float(np.max(np.abs(fit - U)))
+        self.z_min, self.z_max = self.rate(float(T.max())), self.rate(float(T.min()))
+        self.T_stab = None
+
+    def period(self, z):
+        return self.packet_bits / z
+
+    def rate(self, T):
+        return self.packet_bits / T
+
+    def U(self, z):
+        return 1 - self.c * (self.packet_bits / np.asarray(z, float)) ** self.p if np.ndim(z) else \
+            1 - self.c * (self.packet_bits / z) ** self.p
+
+    def dU(self, z):
+        return self.c * self.p * self.packet_bits**self.p * np.asarray(z, float) ** (-self.p - 1) if np.ndim(z) else \
+            self.c * self.p * self.packet_bits**self.p * z ** (-self.p - 1)
+
+    def d2U(self, z):
+        return -(self.p + 1) * self.dU(z) / z
+
+    def exact(self, z: float) -> tuple[float, float, float]:
+        return float(self.U(z)), float(self.dU(z)), float(self.d2U(z))
+
+    def dU_inv(self, kappa: float) -> float:
+        if kappa <= 0:
+            return self.z_max
+        z = (self.c * self.p * self.packet_bits**self.p / kappa) ** (1 / (self.p + 1))
+        return min(max(z, self.z_min), self.z_max)
+
+    def concave_range(self) -> tuple[float, float]:
+        return self.z_min, self.z_max
 
 
 def utilities(experiment, **options: Any) -> list[LoopUtility]:

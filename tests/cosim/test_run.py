@@ -98,7 +98,8 @@ def test_trace_is_readable_json_with_schema_and_metadata(tmp_path):
         samples, events = [], []
         for _, channel, message in reader.iter_messages():
             data = json.loads(message.data)
-            (samples if channel.topic == "/loops/joint" else events).append(data)
+            if channel.topic in ("/loops/joint", "/network/packets"):  # not the end-of-run /network/stats, /run/status
+                (samples if channel.topic == "/loops/joint" else events).append(data)
             assert message.log_time == int(data["t"] * 1e9)
     required = schemas["cosim.LoopSample"]["required"]
     assert all(set(required) <= set(s) for s in samples)
@@ -171,7 +172,7 @@ def test_ctrl_c_leaves_a_closed_readable_trace_and_a_report(tmp_path):
     report = json.loads((tmp_path / "out" / "report.json").read_text())
     assert report["status"] == "interrupted" and 0 < report["simulated"] < 100000
     msgs = messages(tmp_path / "out" / "trace.mcap")  # has a summary: closed properly
-    assert len(msgs) == report["loops"][0]["samples"]
+    assert len([m for m in msgs if m[0] == "/loops/joint"]) == report["loops"][0]["samples"]
 
 
 def test_an_fmu_fault_mid_run_fails_the_run_with_a_readable_trace_and_report(tmp_path):

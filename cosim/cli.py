@@ -151,6 +151,26 @@ def _report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _sweep(args: argparse.Namespace) -> int:
+    from .sweep import run_sweep
+
+    start = time.perf_counter()
+    result = run_sweep(args.sweep, out=args.out, workers=args.workers, scheduler=args.scheduler, progress=not args.quiet)
+    done = sum(not r.get("skipped") and r["status"] == "completed" for r in result.records)
+    skipped = sum(bool(r.get("skipped")) for r in result.records)
+    if not args.quiet:
+        print(f"{result.sweep.name}: {len(result.records)} variants, {done} run, {skipped} skipped, "
+              f"{len(result.failed)} failed in {time.perf_counter() - start:.1f} s wall -> {result.out}/")
+        for r in result.failed:
+            print(f"  {r['name']}: {r['status']}: {r['error']}")
+        for path in result.files:
+            print(f"  {path}")
+    if result.interrupted:
+        print(f"cosim: interrupted; finished variants stay in {result.out}/ (run again to resume)", file=sys.stderr)
+        return 130
+    return 1 if result.failed else 0
+
+
 def _inspect(args: argparse.Namespace) -> int:
     import json
 
@@ -218,6 +238,14 @@ def parser() -> argparse.ArgumentParser:
     rep.add_argument("run_dirs", nargs="+", metavar="RUN_DIR", help="a directory written by cosim run (several to compare)")
     rep.add_argument("--out", default="paper_report", help="output directory (default ./paper_report)")
     rep.set_defaults(func=_report)
+
+    swp = sub.add_parser("sweep", help="an experiment over a grid of overrides and seeds, in parallel; one table, one plot")
+    swp.add_argument("sweep", help="sweep file (YAML): base, grid/variants, seeds, plot")
+    swp.add_argument("--workers", type=int, help="local worker processes (default: the number of CPUs)")
+    swp.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask distributed scheduler instead, e.g. tcp://127.0.0.1:8786")
+    swp.add_argument("--out", help="output directory (default sweeps/<name>); a rerun skips the variants done")
+    swp.add_argument("-q", "--quiet", action="store_true", help="no progress, no summary")
+    swp.set_defaults(func=_sweep)
 
     ins = sub.add_parser("inspect", help="a third-party FMU's interfaces and variables, and a YAML endpoint for it")
     ins.add_argument("fmu", help="path to an .fmu (FMI 2 or 3)")

@@ -376,6 +376,142 @@ class Experiment(Strict):
 _NETWORK_KINDS = {"ideal", "fixed", "packet"}
 
 
+# ---------------------------------------------------------------- loop generator
+
+
+class Generate(Strict):
+    """``generate:`` — many loops placed on the packet network's topology, expanded into
+    ``loops`` before validation (so ``report.json`` and replays see plain loops).
+
+    ``count`` loops named ``<prefix>1 …``; each pair of plant and controller nodes is
+    ``hops`` hops apart on the link graph (a number, or [min, max]), so every pair is
+    routable; pairs are drawn from ``seed``, and a node hosts at most ``per_node`` endpoints.
+    ``plant``/``controller`` are endpoint templates (their ``node`` is filled in),
+    ``sampling`` and ``wave`` are every loop's; ``disturbance`` goes on every
+    ``disturbed_every``-th plant (loops k, 2k, …), with its bursts' start shifted by
+    ``stagger`` seconds per disturbed loop (modulo ``every``), so the bursts do not all coincide.
+    """
+
+    count: Annotated[int, Field(ge=1, le=10000)]
+    hops: Union[Annotated[int, Field(ge=1)], tuple[Annotated[int, Field(ge=1)], Annotated[int, Field(ge=1)]]] = 1
+    seed: Annotated[int, Field(ge=0)] = 0
+    prefix: str = "loop"
+    per_node: Annotated[int, Field(ge=1)] = 1
+    plant: Endpoint = Endpoint(fmu="robot_joint")
+    controller: Endpoint = Endpoint(fmu="pi_controller")
+    sampling: Sampling
+    wave: Wave = Wave()
+    disturbance: Disturbance | None = None
+    disturbed_every: Annotated[int, Field(ge=1)] = 1
+    stagger: NonNegativeFloat = 0.0
+
+    @field_validator("hops")
+    @classmethod
+    def _hop_range(cls, v):
+        if not isinstance(v, int) and v[0] > v[1]:
+            raise ValueError(f"[{v[0]}, {v[1]}]: min must be <= max")
+        return v
+
+    @field_validator("plant", "controller")
+    @classmethod
+    def _no_node(cls, v: Endpoint) -> Endpoint:
+        if v.node is not None:
+            raise ValueError("node is chosen by the generator; leave it out")
+        if v.disturbance is not None:
+            raise ValueError("give the disturbance as generate.disturbance")
+        return v
+
+
+class _GeneratorInput(BaseModel):
+    """What the generator reads of the file, validated first (errors name the same fields)."""
+
+    model_config = ConfigDict(extra="ignore")
+    generate: Generate
+    network: Network
+
+
+def expand_loops(raw: dict, filename: str = "<string>", root: yaml.Node | None = None, overrides=()) -> None:
+    """Replace ``raw["generate"]`` by the loops it describes (in ``raw["loops"]``), in place."""
+    import numpy as np
+
+    if raw.get("loops") is not None:
+        raise ConfigError(f"{filename}: generate: give either loops or generate, not both")
+    kind = raw["network"].get("kind") if isinstance(raw.get("network"), dict) else None
+    if kind in _NETWORK_KINDS - {"packet"}:
+        raise ConfigError(f"{filename}: generate: places loops on a topology: needs network.kind: packet (got {kind!r})")
+    try:
+        given = _GeneratorInput.model_validate(raw)
+    except ValidationError as e:
+        raise ConfigError(_describe(e, filename, root, raw, overrides, model=_GeneratorInput)) from None
+    gen, net = given.generate, given.network
+    from network.topology import Topology, TopologyError
+
+    from .packet_network import positions
+
+    try:
+        topology = Topology(positions(net), net.tx_range, net.cs_range)
+    except TopologyError as e:
+        raise ConfigError(f"{filename}: network.topology: {e}") from None
+    lo, hi = (gen.hops, gen.hops) if isinstance(gen.hops, int) else gen.hops
+    pairs = _place(topology, gen.count, lo, hi, gen.per_node, np.random.default_rng(gen.seed))
+    if pairs is None:
+        raise ConfigError(f"{filename}: generate.hops: cannot place {gen.count} loops with plant and controller "
+                          f"{lo if lo == hi else f'{lo}-{hi}'} hop(s) apart on the {len(topology.nodes)} nodes of "
+                          f"network.topology at most {gen.per_node} endpoint(s) per node")
+    template = {key: getattr(gen, key).model_dump(mode="json", exclude_unset=True)
+                for key in ("plant", "controller", "sampling", "wave")}
+    loops = []
+    for i, (p, c) in enumerate(pairs):
+        loop = {"name": f"{gen.prefix}{i + 1}", "plant": {**template["plant"], "node": p},
+                "controller": {**template["controller"], "node": c}, "sampling": dict(template["sampling"])}
+        if template["wave"]:
+            loop["wave"] = dict(template["wave"])
+        d = gen.disturbance
+        if d is not None and (i + 1) % gen.disturbed_every == 0:
+            dist = d.model_dump(mode="json", exclude_unset=True)
+            if gen.stagger and d.bursts is not None:
+                shift = gen.stagger * ((i + 1) // gen.disturbed_every - 1)
+                dist["bursts"] = {**dist["bursts"], "start": round((d.bursts.start + shift) % d.bursts.every, 9)}
+            loop["plant"]["disturbance"] = dist
+        loops.append(loop)
+    del raw["generate"]
+    raw["loops"] = loops
+
+
+def _place(topology, count: int, lo: int, hi: int, per_node: int, rng) -> list[tuple[str, str]] | None:
+    """``count`` (plant, controller) pairs lo…hi hops apart, each node in at most ``per_node``.
+
+    Randomised greedy, most constrained first: the node with the fewest free partners is
+    paired next, with a random partner among those with the fewest partners themselves
+    (a perfect pairing of a grid is then found at once); up to 50 tries from ``rng``.
+    """
+    import networkx as nx
+
+    nodes = topology.nodes
+    index = topology.index
+    hop = dict(nx.all_pairs_shortest_path_length(topology.graph, cutoff=hi))
+    partners = {n: [m for m, d in hop[n].items() if lo <= d <= hi] for n in nodes}
+    for _ in range(50):
+        free = {n: per_node for n in nodes if partners[n]}
+        order = {n: r for n, r in zip(nodes, rng.permutation(len(nodes)))}
+        pairs = []
+        while len(pairs) < count:
+            open_ = [n for n in free if free[n] and any(free.get(m) and m != n for m in partners[n])]
+            if not open_:
+                break
+            degree = {n: sum(1 for m in partners[n] if free.get(m) and m != n) for n in open_}
+            a = min(open_, key=lambda n: (degree[n], order[n]))
+            b = min((m for m in partners[a] if free.get(m) and m != a), key=lambda m: (degree.get(m, 0), order[m]))
+            a, b = (a, b) if rng.random() < 0.5 else (b, a)  # which end is the plant
+            pairs.append((a, b))
+            free[a] -= 1
+            free[b] -= 1
+        if len(pairs) == count:
+            # loops in node order of their plant: neighbouring loops get neighbouring names
+            return sorted(pairs, key=lambda p: (index[p[0]], index[p[1]]))
+    return None
+
+
 # ---------------------------------------------------------------- loading
 
 
@@ -406,7 +542,15 @@ def parse_experiment(text: str, filename: str = "<string>", overrides: list[str]
         raise ConfigError(f"{filename}{where}: invalid YAML: {problem}") from None
     if not isinstance(raw, dict):
         raise ConfigError(f"{filename}: expected a mapping of experiment fields at the top level")
-    for item in overrides:
+    if "generate" in raw:  # overrides of the generated loops apply after the expansion
+        for item in overrides:
+            if not item.startswith("loops."):
+                apply_override(raw, item, filename)
+        expand_loops(raw, filename, root, overrides)
+        overrides_left = [item for item in overrides if item.startswith("loops.")]
+    else:
+        overrides_left = overrides
+    for item in overrides_left:
         apply_override(raw, item, filename)
     try:
         return Experiment.model_validate(raw), raw
@@ -465,7 +609,7 @@ _EXPECTED = {
 }
 
 
-def _describe(error: ValidationError, filename: str, root: yaml.Node | None, raw: dict, overrides=()) -> str:
+def _describe(error: ValidationError, filename: str, root: yaml.Node | None, raw: dict, overrides=(), model=None) -> str:
     """The first validation error as one line: file:line: field: what was expected.
 
     Unknown keys are reported before the missing fields they were probably meant to be.
@@ -477,7 +621,7 @@ def _describe(error: ValidationError, filename: str, root: yaml.Node | None, raw
     field = ".".join(str(p) for p in loc) or "(top level)"
     if kind == "extra_forbidden":
         parent, key = loc[:-1], str(loc[-1])
-        known = _known_fields(parent, raw)
+        known = _known_fields(parent, raw, model or Experiment)
         hint = difflib.get_close_matches(key, known, n=1)
         expected = f"did you mean {hint[0]!r}?" if hint else f"expected one of: {', '.join(sorted(known))}"
         text = f"unknown key {key!r} ({expected})"
@@ -506,8 +650,8 @@ def _is_union_tag(loc: tuple, i: int) -> bool:
     return i > 0 and loc[i - 1] == "network" and loc[i] in _NETWORK_KINDS
 
 
-def _known_fields(parent: list, raw: dict) -> list[str]:
-    model: Any = Experiment
+def _known_fields(parent: list, raw: dict, model: Any = None) -> list[str]:
+    model = model or Experiment
     node: Any = raw
     for key in parent:
         if isinstance(node, (list, dict)):

@@ -32,6 +32,7 @@ the controller's feedthrough D_d(T_k) is solved in closed form from the IPESH re
 
 from __future__ import annotations
 
+from array import array
 from typing import Callable
 
 from .fmu import FMUModel
@@ -49,10 +50,8 @@ class LoopRecord:
     def __init__(self, name: str, metrics_from: float) -> None:
         self.name = name
         self.metrics_from = metrics_from
-        self.t: list[float] = []
-        self.r: list[float] = []
-        self.y: list[float] = []
-        self.T: list[float] = []
+        # one float64 per sample each (a list would hold a 24-byte float object + a pointer)
+        self.t, self.r, self.y, self.T = array("d"), array("d"), array("d"), array("d")
         self.abs_error_time = 0.0  # ∫|r − y| dt after metrics_from, e held over each step
         self.time = 0.0
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import heapq
 import math
+from array import array
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -50,7 +51,7 @@ class Flow:
     sent: int = 0
     delivered: int = 0
     dropped: dict[str, int] = field(default_factory=dict)
-    delays: list[float] = field(default_factory=list)
+    delays: array = field(default_factory=lambda: array("d"))  # end to end, per delivered packet: 8 bytes each
     path: list[str] = field(default_factory=list)
     # what the cross-layer algorithm learns from headers (packet network only)
     reverse: "Flow | None" = field(default=None, repr=False)  # the loop's flow in the other direction
@@ -84,14 +85,15 @@ class NetworkFederate:
         self.flows.append(flow)
         return flow
 
-    def _deliver(self, packet: Packet, time: Time) -> None:
+    def _deliver(self, packet: Packet, time: Time) -> bool:
+        """Count the packet delivered and pass it on; True if that changed the receiver's request."""
         flow = packet.flow
         delay = time[0] - packet.sent
         flow.delivered += 1
         flow.delays.append(delay)
         if self.on_packet is not None:
             self.on_packet("deliver", time[0], flow.name, packet.seq, delay, "", "")
-        self.rti.send(flow.receiver, packet, time)
+        return self.rti.send(flow.receiver, packet, time)
 
     def summary(self, duration: float) -> dict:
         """Network-wide figures beyond the flows' (links, airtime); none for simple channels."""
@@ -157,8 +159,10 @@ class PacketFederate(NetworkFederate):
     """The packet-level wireless network (:class:`network.Network`) as a federate.
 
     Its next event is the next event of its own kernel; a grant at t runs that kernel
-    through t, and every packet that reached its destination goes to the receiving endpoint
-    stamped t. Packets from the endpoints are sent into the network at their grant time.
+    through t and on through every later event that would have been its next grant anyway
+    (:meth:`cosim.rti.RTI.lookahead`), and every packet that reached its destination goes
+    to the receiving endpoint stamped with the grant its arrival event would have had.
+    Packets from the endpoints are sent into the network at their grant time.
     """
 
     kind = "packet"
@@ -200,6 +204,12 @@ class PacketFederate(NetworkFederate):
     def time_advance_grant(self, time: Time) -> None:
         self._grant = time
         self.network.run(time[0])
+        # then every later event of the network's kernel that would be its next grant anyway
+        # (RTI.lookahead): one grant instead of one per MAC event, the same order of events
+        sim = self.network.sim
+        sim.run_ahead(*self.rti.lookahead())
+        if sim.now > time[0]:
+            self.rti.ran_ahead((sim.now, 0))
 
     def _delivered(self, net_packet, now: float) -> None:
         packet = net_packet.payload
@@ -217,7 +227,11 @@ class PacketFederate(NetworkFederate):
             flow.reverse.price_echoed = packet.echo_price
         if flow.reverse is not None and packet.echo_delay is not None:
             flow.reverse.delay_echoed = packet.echo_delay
-        self._deliver(packet, self._grant)
+        grant = self._grant
+        if now != grant[0]:  # run ahead: the grant this event would have had
+            grant = (now, 0)
+        if self._deliver(packet, grant):  # the receiver's request moved: RTI.lookahead may have shrunk
+            self.network.sim.halted = True
 
     def _drop_only(self, event, now, net_packet, link, reason) -> None:
         if event == "drop":

@@ -13,6 +13,11 @@ the plant actuates — the way superdense time does in other co-simulation engin
 ``ideal`` network needs no special case. Ties at equal logical time go to the federate
 that joined first: deterministic.
 
+A federate with many internal events (the packet network: one per MAC frame) need not be
+granted each one: during a grant, :meth:`RTI.lookahead` tells it up to where every event of
+its own would be granted to it next anyway — no other federate acts before, so no message
+can reach it sooner — and it may run them within the one grant.
+
 The RTI knows federates only through :class:`Federate`; it is kept as small as simpy's core.
 """
 
@@ -50,6 +55,8 @@ class RTI:
         self._request: list[Time | None] = []
         self._queue: list[tuple[Time, int]] = []  # (requested time, federate handle)
         self._stop = False
+        self._until = float("inf")  # of the current run()
+        self._granted = -1          # handle of the federate inside its grant
 
     def join(self, federate: Federate) -> int:
         """Add a federate; returns its handle, used to address messages to it."""
@@ -61,17 +68,18 @@ class RTI:
     def federates(self) -> tuple[Federate, ...]:
         return tuple(self._federates)
 
-    def send(self, handle: int, message: Any, time: Time | None = None) -> None:
-        """Deliver a TSO message to federate ``handle``, stamped ``time`` (default: now)."""
+    def send(self, handle: int, message: Any, time: Time | None = None) -> bool:
+        """Deliver a TSO message to federate ``handle``, stamped ``time`` (default: now);
+        True if that changed the receiver's time-advance request."""
         if time is None:
             time = self.now
         elif time < self.now:
             raise CausalityError(f"message to {self._federates[handle].name} stamped {time} before grant {self.now}")
         self._federates[handle].receive(message, time)
-        self.refresh(handle)
+        return self.refresh(handle)
 
-    def refresh(self, handle: int) -> None:
-        """Re-read a federate's time-advance request (after it received something)."""
+    def refresh(self, handle: int) -> bool:
+        """Re-read a federate's time-advance request (after it received something); True if it changed."""
         time = self._federates[handle].next_event_time()
         if time != self._request[handle]:
             if time is not None and time < self.now:
@@ -79,6 +87,27 @@ class RTI:
             self._request[handle] = time
             if time is not None:
                 heapq.heappush(self._queue, (time, handle))
+            return True
+        return False
+
+    def lookahead(self) -> tuple[float, bool]:
+        """During a grant: (limit, inclusive) such that every event of the granted federate at
+        (t, 0) with t < limit (t <= limit if ``inclusive``) would be its next grant anyway —
+        before the smallest other request (ties to the lower handle) and before ``until``."""
+        queue, request = self._queue, self._request
+        while queue and request[queue[0][1]] != queue[0][0]:
+            heapq.heappop(queue)  # stale
+        if queue:
+            (t, phase), h = queue[0]
+            if t < self._until:
+                return t, (0, self._granted) < (phase, h)
+        return self._until, False
+
+    def ran_ahead(self, time: Time) -> None:
+        """The granted federate ran its events through ``time`` (within :meth:`lookahead`): the
+        RTI's clock follows, so a run stopped now reports the instant its federates reached."""
+        if time > self.now:
+            self.now = time
 
     def request_stop(self) -> None:
         """Stop :meth:`run` after the current grant (safe from a signal handler)."""
@@ -94,6 +123,7 @@ class RTI:
         Calling it again with a later ``until`` continues where it stopped. Returns early,
         between two grants, once :meth:`request_stop` was called.
         """
+        self._until = until
         for handle in range(len(self._federates)):
             self.refresh(handle)
         queue, request, federates = self._queue, self._request, self._federates
@@ -109,6 +139,7 @@ class RTI:
             self.now = time
             request[handle] = None
             federate = federates[handle]
+            self._granted = handle
             federate.time_advance_grant(time)
             nxt = federate.next_event_time()
             if nxt is not None:

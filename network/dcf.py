@@ -415,7 +415,8 @@ class DCF:
         link.attempts += 1
         link.busy_time += air
         self.attempts += 1
-        self.net.transmitting(link, packet)
+        if self.net.on_event is not None:
+            self.net.transmitting(link, packet)
         self._transmit(s, DATA, s.dest, now, air, self.sifs + self.ack_air)
 
     def _transmit(self, s: Station, kind: int, to: Station, start: float, air: float, nav: float) -> None:

@@ -35,6 +35,7 @@ class Simulator:
         self.now = 0.0
         self._heap: list[Event] = []
         self._seq = count()
+        self.halted = False  # set by a callback to end the current run_ahead() after it
 
     def schedule(self, time: float, callback: Callable[..., Any], *args: Any) -> Event:
         """Run ``callback(*args)`` at ``time`` (not before now)."""
@@ -71,3 +72,23 @@ class Simulator:
             callback(*event[3])
         if until > self.now:
             self.now = until
+
+    def run_ahead(self, until: float, inclusive: bool) -> None:
+        """Like :meth:`run`, but the clock stays at the last event run, and a callback may end
+        the run after itself by setting :attr:`halted` (its caller's horizon moved)."""
+        heap, pop = self._heap, heapq.heappop
+        self.halted = False
+        while heap:
+            event = heap[0]
+            t = event[0]
+            if t > until or (t == until and not inclusive):
+                break
+            pop(heap)
+            callback = event[2]
+            if callback is None:
+                continue
+            self.now = t
+            event[2] = None
+            callback(*event[3])
+            if self.halted:
+                break

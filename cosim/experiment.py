@@ -641,7 +641,7 @@ def _describe(error: ValidationError, filename: str, root: yaml.Node | None, raw
         path = item.partition("=")[0]
         if dotted == path or dotted.startswith(path + ".") or path.startswith(dotted + "."):
             return f"--set {item}: {field}: {text}"
-    line = _line_of(root, loc)
+    line = yaml_line(root, loc)
     where = f"{filename}:{line}" if line else filename
     return f"{where}: {field}: {text}"
 
@@ -686,7 +686,7 @@ def _model_of(annotation: Any, node: Any) -> Any:
     return models[0] if models else None
 
 
-def _line_of(root: yaml.Node | None, loc: list) -> int | None:
+def yaml_line(root: yaml.Node | None, loc: list) -> int | None:
     """1-based line of the YAML node at ``loc``, or of the deepest ancestor that exists."""
     node, line = root, (root.start_mark.line + 1 if root is not None else None)
     for key in loc:

@@ -45,6 +45,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from .errors import ConfigError, CosimError
+from .experiment import yaml_line
 
 METRICS = ("tracking_error", "sampling_time", "delay", "loss", "utilization")
 VARIANT_FILE = "variant.json"
@@ -147,22 +148,6 @@ def value_text(value: Any) -> str:
     return text.removesuffix("...").strip()  # a scalar's document end marker
 
 
-def _line_of(root: yaml.Node | None, loc: tuple) -> int | None:
-    node, line = root, (root.start_mark.line + 1 if root is not None else None)
-    for key in loc:
-        if isinstance(node, yaml.MappingNode):
-            match = [(k, v) for k, v in node.value if getattr(k, "value", None) == str(key)]
-            if not match:
-                return line
-            node = match[0][1]
-        elif isinstance(node, yaml.SequenceNode) and isinstance(key, int) and key < len(node.value):
-            node = node.value[key]
-        else:
-            return line
-        line = node.start_mark.line + 1
-    return line
-
-
 def _describe(error: ValidationError, filename: str, root: yaml.Node | None) -> str:
     err = sorted(error.errors(), key=lambda e: e["type"] != "extra_forbidden")[0]
     loc = tuple(p for p in err["loc"] if p != "[key]")
@@ -181,7 +166,7 @@ def _describe(error: ValidationError, filename: str, root: yaml.Node | None) -> 
         text = err["msg"].removeprefix("Value error, ")
     else:
         text = f"{err['msg'][0].lower()}{err['msg'][1:]}, got {str(err.get('input'))[:60]!r}"
-    line = _line_of(root, loc)
+    line = yaml_line(root, loc)
     return f"{filename}{f':{line}' if line else ''}: {field}: {text}"
 
 
@@ -210,7 +195,7 @@ def load_sweep(path: str | Path) -> Sweep:
         raise ConfigError(_describe(e, str(path), root)) from None
     base = (path.parent / spec.base).resolve()
     if not base.is_file():
-        raise ConfigError(f"{path}:{_line_of(root, ('base',))}: base: experiment file {str(base)!r} not found "
+        raise ConfigError(f"{path}:{yaml_line(root, ('base',))}: base: experiment file {str(base)!r} not found "
                           f"(expected a path relative to the sweep file)")
 
     points = [dict(zip(spec.grid, combo)) for combo in itertools.product(*spec.grid.values())] if spec.grid else [{}]
@@ -242,7 +227,7 @@ def load_sweep(path: str | Path) -> Sweep:
             j = i // len(spec.seeds or [0]) % len(spec.variants or [{}])
             locs = [("variants", j, k) if k in (spec.variants or [{}])[j] else ("grid", k) for k in swept if k != "seed"]
             hit = [loc for loc in locs if any(msg.startswith(p) for p in _expand(base_raw, loc[-1], path))]
-            line = _line_of(root, hit[0]) if hit else None
+            line = yaml_line(root, hit[0]) if hit else None
             raise ConfigError(f"{path}{f':{line}' if line else ''}: variant {name}: {msg}") from None
         resolved = experiment.model_dump(mode="json")
         key = json.dumps(resolved, sort_keys=True)

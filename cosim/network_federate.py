@@ -118,17 +118,38 @@ def flow_stats(flow: Flow) -> dict:
     }
 
 
-class ChannelFederate(NetworkFederate):
+class InFlightFederate(NetworkFederate):
+    """A network that decides each packet's fate when it is sent: the delivered ones wait in
+    a heap ordered by (logical arrival time, order) until their grant."""
+
+    def __init__(self, rti: RTI, on_packet: PacketHook | None = None) -> None:
+        super().__init__(rti, on_packet)
+        self._in_flight: list[tuple[Time, int, Packet]] = []
+
+    def next_event_time(self) -> Time | None:
+        return self._in_flight[0][0] if self._in_flight else None
+
+    def _arrives(self, packet: Packet, arrival: float, order: int, time: Time) -> None:
+        """``packet`` arrives at ``arrival`` s (within the current instant if not later)."""
+        heapq.heappush(self._in_flight, (time if arrival <= time[0] else (arrival, 0), order, packet))
+
+    def time_advance_grant(self, time: Time) -> None:
+        queue = self._in_flight
+        while queue and queue[0][0] <= time:
+            self._deliver(heapq.heappop(queue)[2], time)
+
+    @property
+    def in_flight(self) -> int:
+        return len(self._in_flight)
+
+
+class ChannelFederate(InFlightFederate):
     """``ideal`` or ``fixed``: each packet's fate is decided when it is sent."""
 
     def __init__(self, rti: RTI, channel: Channel, on_packet: PacketHook | None = None) -> None:
         super().__init__(rti, on_packet)
         self.channel = channel
-        self._in_flight: list[tuple[Time, int, Packet]] = []
         self._seq = 0
-
-    def next_event_time(self) -> Time | None:
-        return self._in_flight[0][0] if self._in_flight else None
 
     def receive(self, packet: Packet, time: Time) -> None:
         flow = packet.flow
@@ -141,18 +162,8 @@ class ChannelFederate(NetworkFederate):
             return
         if self.on_packet is not None:
             self.on_packet("send", time[0], flow.name, packet.seq, 0.0, "", "")
-        at = time if arrival <= time[0] else (arrival, 0)
         self._seq += 1
-        heapq.heappush(self._in_flight, (at, self._seq, packet))
-
-    def time_advance_grant(self, time: Time) -> None:
-        queue = self._in_flight
-        while queue and queue[0][0] <= time:
-            self._deliver(heapq.heappop(queue)[2], time)
-
-    @property
-    def in_flight(self) -> int:
-        return len(self._in_flight)
+        self._arrives(packet, arrival, self._seq, time)
 
 
 class PacketFederate(NetworkFederate):

@@ -452,6 +452,16 @@ def _lost(task: dict[str, Any], e: BaseException) -> dict[str, Any]:
             "wall_time": None}
 
 
+def _collect(task: dict[str, Any], fut, records: list, log) -> None:
+    """A finished future's record into its place in the table (a lost worker as a failure)."""
+    try:
+        record = fut.result()
+    except Exception as e:
+        record = _lost(task, e)
+    records[task["record"]["index"]] = record
+    log.done(record)
+
+
 def _run_local(tasks, records, log, workers: int) -> bool:
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -464,13 +474,7 @@ def _run_local(tasks, records, log, workers: int) -> bool:
     running: dict[Any, dict[str, Any]] = {}
 
     def collect(fut) -> None:
-        task = running.pop(fut)
-        try:
-            record = fut.result()
-        except Exception as e:
-            record = _lost(task, e)
-        records[task["record"]["index"]] = record
-        log.done(record)
+        _collect(running.pop(fut), fut, records, log)
 
     try:
         while queue or running:
@@ -512,13 +516,7 @@ def _run_dask(tasks, records, log, client) -> bool:
         futures[fut.key] = (fut, t)
     try:
         for fut in as_completed([f for f, _ in futures.values()]):
-            task = futures[fut.key][1]
-            try:
-                record = fut.result()
-            except Exception as e:
-                record = _lost(task, e)
-            records[task["record"]["index"]] = record
-            log.done(record)
+            _collect(futures[fut.key][1], fut, records, log)
         return False
     except KeyboardInterrupt:
         log.write("cosim: interrupted; cancelling the variants not finished (a running one finishes on its worker)")

@@ -18,12 +18,11 @@ loops) is refused with a one-line error instead of guessing their fate.
 
 from __future__ import annotations
 
-import heapq
 import json
 from pathlib import Path
 
 from .errors import ConfigError, SimulationError
-from .network_federate import Flow, NetworkFederate, Packet, PacketHook
+from .network_federate import Flow, InFlightFederate, Packet, PacketHook
 from .rti import RTI, Time
 from .trace import PACKET_TOPIC, STATS_TOPIC, STATUS_TOPIC
 
@@ -150,7 +149,7 @@ def _check_loops(experiment, recorded, path: Path) -> None:
                               "so the sampling times must be the recorded ones")
 
 
-class TraceNetworkFederate(NetworkFederate):
+class TraceNetworkFederate(InFlightFederate):
     """The recorded network: same interface as :class:`~cosim.network_federate.ChannelFederate`.
 
     A packet's fate is decided when it is sent, from the recording; a delivered one arrives
@@ -164,7 +163,6 @@ class TraceNetworkFederate(NetworkFederate):
         super().__init__(rti, on_packet)
         self.recorded = recorded
         self._fates: list[dict[int, tuple]] = []
-        self._in_flight: list[tuple[Time, int, Packet]] = []
         self._never = 0  # still in the network when the recording ended: never delivered
 
     def add_flow(self, name: str, loop: str, src: str, dst: str) -> Flow:
@@ -172,9 +170,6 @@ class TraceNetworkFederate(NetworkFederate):
         flow.path = list(self.recorded.paths.get(name, flow.path))
         self._fates.append(self.recorded.fates[name])
         return flow
-
-    def next_event_time(self) -> Time | None:
-        return self._in_flight[0][0] if self._in_flight else None
 
     def receive(self, packet: Packet, time: Time) -> None:
         flow = packet.flow
@@ -197,17 +192,11 @@ class TraceNetworkFederate(NetworkFederate):
         if abs(packet.sent + delay - t) > 1e-9 * max(1.0, t):
             raise SimulationError(f"network: packet {packet.seq} of flow {flow.name!r} sent at t={packet.sent:.9g} s, "
                                   f"recorded at {t - delay:.9g} s ({self.recorded.path}); the sampling times differ")
-        at = time if t <= time[0] else (t, 0)
-        heapq.heappush(self._in_flight, (at, order, packet))
-
-    def time_advance_grant(self, time: Time) -> None:
-        queue = self._in_flight
-        while queue and queue[0][0] <= time:
-            self._deliver(heapq.heappop(queue)[2], time)
+        self._arrives(packet, t, order, time)
 
     @property
     def in_flight(self) -> int:
-        return len(self._in_flight) + self._never
+        return super().in_flight + self._never
 
     def summary(self, duration: float) -> dict:
         return {"in_network": self.in_flight, "network_from": str(self.recorded.path)}

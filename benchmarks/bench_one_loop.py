@@ -54,7 +54,7 @@ def once(wave: bool, level: str, profile: bool = False) -> tuple[float, int]:
         if prof:
             prof.disable()
             pstats.Stats(prof).sort_stats("tottime").print_stats(14)
-        return wall, len(scenario.records[0].t)
+        return wall, scenario.records[0].samples
 
 
 def breakdown(n: int = 14401) -> dict[str, float]:

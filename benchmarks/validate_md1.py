@@ -30,7 +30,7 @@ def mean_wait(args: tuple[float, int, float]) -> tuple[float, int]:
     f = net.add_flow("f", "a", "b")
     poisson(net, f, rho / S, 260, np.random.default_rng(seed), until=seconds)
     net.run(seconds * 2)
-    return float(np.mean(f.stats.delays)) - S, f.stats.delivered
+    return f.stats.delays.mean - S, f.stats.delivered
 
 
 def main() -> None:

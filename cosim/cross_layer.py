@@ -44,6 +44,7 @@ import numpy as np
 
 from .double_price import flow_price_update, link_price_update, margin_from_prices, rate_from_price
 from .rti import Time
+from .series import DecimatedSeries
 
 # the measured delay counts at most 11·D_h against its requirement: anti-windup of μ_f (a
 # congestion collapse of seconds cannot wind it up for minutes) that still lets the delay
@@ -117,7 +118,8 @@ class LinkState:
     sent: int = 0
     delivered: int = 0
     backlogged: float = 0.0
-    delay_samples: int = 0
+    delay_samples: int = 0     # link.stats.delivered and .delay_sum at the last update
+    delay_sum: float = 0.0
 
 
 @dataclass
@@ -136,7 +138,7 @@ class LoopState:
     kappa: float = 0.0
     rate: float = 0.0
     periods: list = field(default_factory=list)  # T_h at each update, for the outer loop
-    history: list = field(default_factory=list)  # (t, T_h, D_h)
+    history: DecimatedSeries = field(default_factory=lambda: DecimatedSeries(("t", "T", "D")))  # at each update
 
 
 class CrossLayerFederate:
@@ -260,10 +262,10 @@ class CrossLayerFederate:
             s.c_hat = c  # idle: nothing observed, the link could take the channel
         s.sent, s.delivered, s.backlogged = sent, delivered, backlogged
         if hasattr(s.phi, "add"):  # profile φ: the margin the link had, and the delay it gave
-            delays = link.stats.delays
-            if len(delays) > s.delay_samples and s.c_hat > s.y:
-                s.phi.add(s.c_hat - s.y, float(np.mean(delays[s.delay_samples:])))
-            s.delay_samples = len(delays)
+            stats = link.stats   # the mean delay since the last update, from running counters
+            if stats.delivered > s.delay_samples and s.c_hat > s.y:
+                s.phi.add(s.c_hat - s.y, (stats.delay_sum - s.delay_sum) / (stats.delivered - s.delay_samples))
+            s.delay_samples, s.delay_sum = stats.delivered, stats.delay_sum
         # λ_l = Σ_{f∈F(l)} μ_f from the delay prices in the headers (eq. 33)
         s.lam = sum(link.mu_seen.values())
         s.sigma = margin_from_prices(s.phi, s.nu, s.lam, self.sigma_min, c)
@@ -288,7 +290,7 @@ class CrossLayerFederate:
         lp.rate = rate_from_price(u, lp.kappa, getattr(u, "z_min", 0.0), getattr(u, "z_max", math.inf))
         lp.policy.set_rate(lp.rate, self.bits)
         lp.periods.append(lp.policy.period)
-        lp.history.append((t, lp.policy.period, lp.D))
+        lp.history.add(t, lp.policy.period, lp.D)
         if self.trace is not None:
             self.trace.write(self._loop_channel, t, LOOP_FORMAT % (
                 t, lp.name.encode(), lp.kappa, lp.rate, lp.policy.period, lp.D, lp.mu["sensor"], lp.mu["control"],
@@ -313,20 +315,20 @@ class CrossLayerFederate:
         return {
             "links": [{"name": s.link.name, "nu": s.nu, "sigma": s.sigma, "c_hat": s.c_hat, "y": s.y} for s in self.links if s.link.stats.sent],
             "loops": {lp.name: {"kappa": lp.kappa, "rate": lp.rate, "sampling_time": lp.policy.period,
-                                "delay_requirement": lp.D, "settle_time": settle_time(lp.history)} for lp in self.loops},
+                                "delay_requirement": lp.D, "settle_time": settle_time(lp.history.column("t"), lp.history.column("T"))} for lp in self.loops},
         }
 
 
-def settle_time(history: list[tuple[float, float, float]], band: float = 0.05, tail: float = 0.2) -> float | None:
-    """First time after which T_h stays within ±band of its final value (None: never).
+def settle_time(t, T, band: float = 0.05, tail: float = 0.2) -> float | None:
+    """First time after which T_h (sampled at times t) stays within ±band of its final value
+    (None: never).
 
     The final value is the median of T_h over the last ``tail`` of the run, not its last
     sample: a last sample at the edge of the measurement noise would shift the band.
     """
-    if not history:
+    if not len(t):
         return None
-    t = np.array([h[0] for h in history])
-    T = np.array([h[1] for h in history])
+    t, T = np.asarray(t), np.asarray(T)
     final = float(np.median(T[t >= t[0] + (1 - tail) * (t[-1] - t[0])]))
     outside = np.nonzero(np.abs(T - final) > band * final)[0]
     if not len(outside):

@@ -32,34 +32,35 @@ the controller's feedthrough D_d(T_k) is solved in closed form from the IPESH re
 
 from __future__ import annotations
 
-from array import array
 from typing import Callable
 
 from .fmu import FMUModel
 from .network_federate import Flow, Packet
 from .rti import RTI, Time
 from .sampling import SamplingClock
+from .series import DecimatedSeries
 from .signals import ReferenceSignal, WhiteNoise
 
 SENSE, CONTROL, ACTUATE = 0, 1, 2
 
 
 class LoopRecord:
-    """What the report needs of a loop, accumulated as the run goes."""
+    """What the report needs of a loop, accumulated as the run goes, in bounded memory: the
+    tracking error exactly, the samples (t, r, y, T) as a :class:`~cosim.series.DecimatedSeries`
+    (all of them up to 16,384, then every stride-th) for the plots and the median sampling time."""
 
     def __init__(self, name: str, metrics_from: float) -> None:
         self.name = name
         self.metrics_from = metrics_from
-        # one float64 per sample each (a list would hold a 24-byte float object + a pointer)
-        self.t, self.r, self.y, self.T = array("d"), array("d"), array("d"), array("d")
+        self.series = DecimatedSeries(("t", "r", "y", "T"))
+        self.t, self.r, self.y, self.T = self.series.columns
+        self.samples = 0           # instants recorded (kept in the series or not)
         self.abs_error_time = 0.0  # ∫|r − y| dt after metrics_from, e held over each step
         self.time = 0.0
 
     def add(self, t: float, r: float, y: float, T: float) -> None:
-        self.t.append(t)
-        self.r.append(r)
-        self.y.append(y)
-        self.T.append(T)
+        self.samples += 1
+        self.series.add(t, r, y, T)
         if t >= self.metrics_from:
             self.abs_error_time += abs(r - y) * T
             self.time += T

@@ -12,13 +12,12 @@ reason, or still in the network.
 from __future__ import annotations
 
 import heapq
-import math
-from array import array
 from dataclasses import dataclass, field
 from typing import Callable
 
 from network import Channel
 from network.links import CHANNEL_LOSS
+from network.sketch import DelaySketch
 
 from .rti import RTI, Time
 
@@ -51,7 +50,7 @@ class Flow:
     sent: int = 0
     delivered: int = 0
     dropped: dict[str, int] = field(default_factory=dict)
-    delays: array = field(default_factory=lambda: array("d"))  # end to end, per delivered packet: 8 bytes each
+    delays: DelaySketch = field(default_factory=DelaySketch)  # end to end, of the delivered packets (bounded)
     path: list[str] = field(default_factory=list)
     # what the cross-layer algorithm learns from headers (packet network only)
     reverse: "Flow | None" = field(default=None, repr=False)  # the loop's flow in the other direction
@@ -90,7 +89,7 @@ class NetworkFederate:
         flow = packet.flow
         delay = time[0] - packet.sent
         flow.delivered += 1
-        flow.delays.append(delay)
+        flow.delays.add(delay)
         if self.on_packet is not None:
             self.on_packet("deliver", time[0], flow.name, packet.seq, delay, "", "")
         return self.rti.send(flow.receiver, packet, time)
@@ -105,16 +104,13 @@ class NetworkFederate:
 
 
 def flow_stats(flow: Flow) -> dict:
-    import numpy as np
-
     d = flow.delays
     return {
         "name": flow.name, "loop": flow.loop, "src": flow.src, "dst": flow.dst, "path": list(flow.path),
         "sent": flow.sent, "delivered": flow.delivered, "dropped_by_reason": dict(sorted(flow.dropped.items())),
-        # an exact sum: a loop's mean delay over its two flows is then the same from any order
-        "delay_sum": math.fsum(d),
-        "delay_p95": float(np.percentile(d, 95)) if d else None,
-        "delay_max": max(d) if d else None,
+        "delay_sum": d.sum,                  # compensated (math.fsum by blocks)
+        "delay_p95": d.quantile(0.95),       # within 0.1 % of numpy.percentile (network.sketch)
+        "delay_max": d.max,
     }
 
 

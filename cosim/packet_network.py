@@ -12,6 +12,7 @@ import numpy as np
 
 from network import topology as topo
 from network.links import Bernoulli, GilbertElliott, LossModel
+from network.sketch import DelaySketch
 from network.simulator import Network
 from network.topology import Topology, TopologyError
 
@@ -151,7 +152,9 @@ def network_study(experiment: Experiment, periods: list[float], duration: float 
                 periodic(network, flow, T, spec.packet_size, until=duration)
                 flows.append(flow)
         network.run(duration)
-        delays = np.concatenate([np.asarray(f.stats.delays) for f in flows])
+        delays = DelaySketch()
+        for f in flows:
+            delays.merge(f.stats.delays)
         sent = sum(f.stats.sent for f in flows)
         lost = sum(f.stats.lost for f in flows)
         summary = network_summary(network, duration)
@@ -159,14 +162,14 @@ def network_study(experiment: Experiment, periods: list[float], duration: float 
             "period": T,
             "utilization": len(flows) * 8 * spec.packet_size / T / spec.capacity,
             "airtime": summary["airtime"],
-            "delay_mean": float(delays.mean()) if delays.size else None,
-            "delay_p95": float(np.percentile(delays, 95)) if delays.size else None,
-            "delay_max": float(delays.max()) if delays.size else None,
+            "delay_mean": delays.mean,
+            "delay_p95": delays.quantile(0.95),
+            "delay_max": delays.max,
             "loss": lost / sent if sent else None,
             "sent": sent,
             "delivered": sum(f.stats.delivered for f in flows),
             "in_network": summary["in_network"],
-            "flows": {f.name: {"delay_mean": float(np.mean(f.stats.delays)) if f.stats.delays else None,
+            "flows": {f.name: {"delay_mean": f.stats.delays.mean,
                                "loss": f.stats.lost / f.stats.sent if f.stats.sent else None} for f in flows},
         })
     return rows

@@ -75,6 +75,7 @@ def build_report(header: dict, records: list[LoopRecord], stats: dict, simulated
         delivered = sum(f["delivered"] for f in mine)
         sent = sum(f["sent"] for f in mine)
         lost = sum(sum(f["dropped_by_reason"].values()) for f in mine)
+        # the median over the second half, of the samples the record kept (all, or every stride-th)
         half = [T for t, T in zip(rec.t, rec.T) if t >= simulated / 2] or rec.T
         loops.append({
             "name": rec.name,
@@ -82,7 +83,7 @@ def build_report(header: dict, records: list[LoopRecord], stats: dict, simulated
             "sampling_time": _num(float(np.median(half))) if half else None,
             "delay": _num(math.fsum(f["delay_sum"] for f in mine) / delivered) if delivered else None,
             "loss": _num(lost / sent) if sent else None,
-            "samples": len(rec.t),
+            "samples": rec.samples,
         })
     capacity = header["capacity"]
     bits = 8 * header["packet_size"] * sum(f["sent"] for f in flows)

@@ -13,6 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from .sketch import DelaySketch
+
 QUEUE_FULL, RETRY_LIMIT, CHANNEL_LOSS, NO_ROUTE = "queue full", "retry limit", "channel loss", "no route"
 DROP_REASONS = (QUEUE_FULL, RETRY_LIMIT, CHANNEL_LOSS, NO_ROUTE)
 
@@ -34,7 +36,8 @@ class Packet:
 
 
 class Stats:
-    """Counters shared by flows and links."""
+    """Counters shared by flows and links; the delays of the delivered packets in a
+    :class:`~network.sketch.DelaySketch` (bounded memory, quantiles within 0.1 %)."""
 
     __slots__ = ("sent", "delivered", "dropped", "delay_sum", "delay_max", "delays")
 
@@ -42,9 +45,9 @@ class Stats:
         self.sent = 0
         self.delivered = 0
         self.dropped: dict[str, int] = {}
-        self.delay_sum = 0.0
+        self.delay_sum = 0.0     # running sum, what the cross-layer algorithm differences
         self.delay_max = 0.0
-        self.delays: list[float] = []
+        self.delays = DelaySketch()
 
     def drop(self, reason: str) -> None:
         self.dropped[reason] = self.dropped.get(reason, 0) + 1
@@ -52,7 +55,7 @@ class Stats:
     def deliver(self, delay: float) -> None:
         self.delivered += 1
         self.delay_sum += delay
-        self.delays.append(delay)
+        self.delays.add(delay)
         if delay > self.delay_max:
             self.delay_max = delay
 

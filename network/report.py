@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 
 def _num(x: float | None, digits: int = 10) -> float | None:
     if x is None or not math.isfinite(x):
@@ -14,16 +12,16 @@ def _num(x: float | None, digits: int = 10) -> float | None:
 
 
 def link_summary(link, duration: float) -> dict:
-    d = np.asarray(link.stats.delays)
+    d = link.stats.delays
     return {
         "name": link.name,
         "sent": link.stats.sent,
         "delivered": link.stats.delivered,
         "dropped": link.stats.lost,
         "dropped_by_reason": dict(sorted(link.stats.dropped.items())),
-        "delay_mean": _num(float(d.mean())) if d.size else None,
-        "delay_p95": _num(float(np.percentile(d, 95))) if d.size else None,
-        "delay_max": _num(float(d.max())) if d.size else None,
+        "delay_mean": _num(d.mean) if d.count else None,
+        "delay_p95": _num(d.quantile(0.95)) if d.count else None,   # within 0.1 % (network.sketch)
+        "delay_max": _num(d.max) if d.count else None,
         "queue_mean": _num(link.queue.mean_len(duration)),
         "queue_max": link.queue.max_len,
         "attempts": link.attempts,

@@ -12,9 +12,9 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_settle_time_is_the_start_of_the_last_stay_in_the_band():
-    history = [(0, 1.0, 0), (1, 2.0, 0), (2, 1.02, 0), (3, 0.9, 0), (4, 1.01, 0), (5, 1.0, 0)]
-    assert settle_time(history) == 4
-    assert settle_time([(0, 1.0, 0)]) == 0 and settle_time([]) is None
+    t, T = [0, 1, 2, 3, 4, 5], [1.0, 2.0, 1.02, 0.9, 1.01, 1.0]
+    assert settle_time(t, T) == 4
+    assert settle_time([0], [1.0]) == 0 and settle_time([], []) is None
 
 
 @pytest.mark.parametrize("mac,delay_model", [("maxweight", "analytic"), ("dcf", "analytic"), ("maxweight", "profiled")])

@@ -110,7 +110,8 @@ loops:
     with ExitStack() as stack:
         scenario = build(exp, load_models(exp, stack), None)
         simulate(scenario, duration, progress=False)
-        y = np.array(scenario.records[0].y)[round(5 / T):]
+        rec = scenario.records[0]   # every 4th instant of the 3000 s (bounded record): still 40 × 75 s batches
+        y = np.array(rec.y)[np.array(rec.t) >= 5]
     batches = np.array([np.mean(b * b) for b in np.array_split(y, 40)])  # 75 s each ≫ 0.7 s correlation
     rms = math.sqrt(batches.mean())
     se = batches.std(ddof=1) / math.sqrt(len(batches)) / (2 * rms)

@@ -202,7 +202,8 @@ def test_one_packet_on_an_idle_channel_takes_data_then_sifs_then_ack():
     assert a0 == pytest.approx(d1 + delta + SIFS, abs=1e-12)   # received δ later, ACK a SIFS after
     assert a1 - a0 == pytest.approx(timing.ack, abs=1e-12)
     assert dict(events)["receive"] == pytest.approx(a1 + delta, abs=1e-12)  # hop done when the ACK is in
-    assert flow.stats.delays == [pytest.approx(timing.data + SIFS + timing.ack + 2 * delta, abs=1e-12)]
+    assert flow.stats.delays.count == 1
+    assert flow.stats.delays.max == pytest.approx(timing.data + SIFS + timing.ack + 2 * delta, abs=1e-12)
     link = flow.route[0]
     assert link.attempts == 1 and link.busy_time == pytest.approx(timing.data)
     assert net.mac.successes == 1 and net.mac.collisions == 0

@@ -25,7 +25,7 @@ def test_single_link_is_md1_pollaczek_khinchine(rho):
         poisson(net, f, rho / SLOT, 260, np.random.default_rng(seed), until=200)
         net.run(260)
         assert f.stats.delivered == f.stats.sent  # nothing lost, nothing left
-        waits.append(np.mean(f.stats.delays) - SLOT)  # sojourn = wait + one slot of service
+        waits.append(f.stats.delays.mean - SLOT)  # sojourn = wait + one slot of service
     assert np.mean(waits) == pytest.approx(rho * SLOT / (2 * (1 - rho)), rel=0.03)
 
 

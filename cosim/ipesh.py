@@ -28,15 +28,31 @@ class Discrete(NamedTuple):
     Dd: np.ndarray
 
 
+_INTEGRALS: dict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+_INTEGRALS_SIZE = 64
+
+
 def integrals(A: np.ndarray, T: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(e^{AT}, F1, F2) from expm([[A, I, 0], [0, 0, I], [0, 0, 0]] T)."""
-    n = A.shape[0]
-    M = np.zeros((3 * n, 3 * n))
-    M[:n, :n] = A
-    M[:n, n:2 * n] = np.eye(n)
-    M[n:2 * n, 2 * n:] = np.eye(n)
-    E = expm(M * T)
-    return E[:n, :n], E[:n, n:2 * n], E[:n, 2 * n:]
+    """(e^{AT}, F1, F2) from expm([[A, I, 0], [0, 0, I], [0, 0, 0]] T).
+
+    Remembered for the last few (A, T), as read-only arrays: the two ends of a loop sample
+    with the same T_k, and the paper's plant and controller share A = 0, so a new sampling
+    time costs one exponential instead of two.
+    """
+    key = (A.shape, A.dtype.str, A.tobytes(), T)
+    hit = _INTEGRALS.get(key)
+    if hit is None:
+        n = A.shape[0]
+        M = np.zeros((3 * n, 3 * n))
+        M[:n, :n] = A
+        M[:n, n:2 * n] = np.eye(n)
+        M[n:2 * n, 2 * n:] = np.eye(n)
+        E = expm(M * T)
+        E.setflags(write=False)
+        if len(_INTEGRALS) >= _INTEGRALS_SIZE:
+            _INTEGRALS.clear()
+        hit = _INTEGRALS[key] = (E[:n, :n], E[:n, n:2 * n], E[:n, 2 * n:])
+    return hit
 
 
 def ipesh(A, B, C, D, T: float) -> Discrete:

@@ -80,8 +80,8 @@ calendar (a heap) behind a single simulator event, so a busy medium costs no eve
 
 from __future__ import annotations
 
-import heapq
 from collections import deque
+from heapq import heappop, heappush
 from itertools import count
 from typing import Iterable
 
@@ -99,6 +99,7 @@ FRAME_NAMES = ("DATA", "ACK", "RTS", "CTS")
 
 EPS = 1e-9        # [s] times closer than this are equal (float rounding of sums of airtimes)
 _BLOCK = 4096     # backoff draws per numpy call
+INF = float("inf")
 
 
 class Station:
@@ -132,7 +133,7 @@ class Station:
         self.drawn = True
         self.counting = False
         self.count_start = self.expiry = 0.0
-        self.token = 0                       # the current entry of the DCF's backoff calendar
+        self.token = -1                      # seq of its live entry in the DCF's backoff calendar (-1: none)
         self.busy_until = 0.0                # medium busy here until (sensed frames, own frames, NAV)
         self.nav = 0.0
         self.eifs_until = 0.0                # defer at least until (EIFS after a frame not decoded)
@@ -200,13 +201,15 @@ class DCF:
         self._air_total = 0.0           # length of the union of on-air intervals merged so far
         self._air_end = 0.0
         self._air_pending: list[tuple[float, float]] = []   # frames registered before they start
+        self._data_nav = sifs + self.ack_air                # Duration field of a DATA frame
 
-        # backoff calendar: (expiry, seq, station, token) for every counting station, one sim event
-        # for the earliest — a pause just invalidates the entry, so a busy medium costs no heap work
+        # backoff calendar: (expiry, seq, station) for every counting station, one sim event for
+        # the earliest; an entry is live while its seq is the station's token — a pause just
+        # invalidates it, so a busy medium costs no heap work
         self._calendar: list[tuple] = []
         self._seq = count()
         self._wake = None
-        self._wake_at = float("inf")
+        self._wake_at = INF
 
         # all randomness from a child of the network's generator, drawn in blocks
         self._rng = network.rng.spawn(1)[0]
@@ -335,43 +338,50 @@ class DCF:
         s.count_start = start
         s.expiry = expiry = start + s.backoff * self.slot
         s.counting = True
-        s.token = token = s.token + 1
-        heapq.heappush(self._calendar, (expiry, next(self._seq), s, token))
+        s.token = seq = next(self._seq)
+        heappush(self._calendar, (expiry, seq, s))
 
     def _rearm(self) -> None:
         """Keep one simulator event at the earliest live backoff expiry (call after resuming)."""
         calendar = self._calendar
-        while calendar and calendar[0][3] != calendar[0][2].token:
-            heapq.heappop(calendar)   # paused since
-        if calendar:
-            t = calendar[0][0]
-            if t != self._wake_at:
-                if self._wake is not None:
-                    self._wake.cancel()
-                self._wake = self.sim.schedule(t, self._on_wake)
-                self._wake_at = t
-        elif self._wake is not None:
+        while calendar:
+            t, seq, s = calendar[0]
+            if seq == s.token:
+                if t != self._wake_at:
+                    if self._wake is not None:
+                        self._wake.cancel()
+                    self._wake = self.sim.schedule(t, self._on_wake)
+                    self._wake_at = t
+                return
+            heappop(calendar)   # paused since
+        if self._wake is not None:
             self._wake.cancel()
-            self._wake, self._wake_at = None, float("inf")
+            self._wake, self._wake_at = None, INF
 
     def _on_wake(self) -> None:
         """Backoffs ending now: those stations transmit (in the order they resumed)."""
-        self._wake, self._wake_at = None, float("inf")
+        self._wake, self._wake_at = None, INF
         calendar, now = self._calendar, self.sim.now
         while calendar:
-            t, _, s, token = calendar[0]
-            if token != s.token:
-                heapq.heappop(calendar)
+            t, seq, s = calendar[0]
+            if seq != s.token:
+                heappop(calendar)   # paused since
             elif t > now:
                 break
             else:
-                heapq.heappop(calendar)
-                self._backoff_done(s)
+                heappop(calendar)
+                s.counting = False
+                s.token = -1
+                s.backoff = -1
+                if s.packet is None:
+                    s.phase = IDLE    # post-backoff over with nothing to send
+                else:
+                    self._send(s)
         self._rearm()
 
     def _pause(self, s: Station, at: float) -> None:
         """The medium turns busy at ``at`` (here): freeze the counter at the whole idle slots elapsed."""
-        s.token += 1   # its calendar entry is void
+        s.token = -1   # its calendar entry is void
         s.counting = False
         elapsed = at - s.count_start
         if elapsed > 0.0:
@@ -380,14 +390,6 @@ class DCF:
                 s.backoff = s.backoff - k if s.backoff > k else 0
         if not s.drawn:   # a zero-backoff access found the medium busy: backoff procedure
             s.backoff, s.drawn = self._draw(s.cw), True
-
-    def _backoff_done(self, s: Station) -> None:
-        s.counting = False
-        s.backoff = -1
-        if s.packet is None:
-            s.phase = IDLE    # post-backoff over with nothing to send
-            return
-        self._send(s)
 
     # ------------------------------------------------------------------ sending
 
@@ -417,7 +419,7 @@ class DCF:
         self.attempts += 1
         if self.net.on_event is not None:
             self.net.transmitting(link, packet)
-        self._transmit(s, DATA, s.dest, now, air, self.sifs + self.ack_air)
+        self._transmit(s, DATA, s.dest, now, air, self._data_nav)
 
     def _transmit(self, s: Station, kind: int, to: Station, start: float, air: float, nav: float) -> None:
         """Put a frame on the air over [start, start + air]: carrier sense and reception state of every
@@ -446,22 +448,25 @@ class DCF:
             if b > j.busy_until:
                 j.busy_until = b
         self.airtime += air
-        if start > self.sim.now:
+        sim = self.sim
+        if start > sim.now:
             self._air_pending.append((start, end))
         else:
             if self._air_pending:
                 self._merge_pending(start)
-            if start >= self._air_end:
+            air_end = self._air_end
+            if start >= air_end:
                 self._air_total += air
                 self._air_end = end
-            elif end > self._air_end:
-                self._air_total += end - self._air_end
+            elif end > air_end:
+                self._air_total += end - air_end
                 self._air_end = end
-        self.sim.schedule(end + s.delay[to.index], self._frame_end, s, kind, to, start, end, nav)
+        sim.call_at(end + s.delay[to.index], self._frame_end, s, kind, to, start, end, nav)
 
     def _merge_pending(self, upto: float) -> None:
+        pending = self._air_pending
         keep = []
-        for start, end in sorted(self._air_pending):
+        for start, end in (sorted(pending) if len(pending) > 1 else pending):
             if start > upto:
                 keep.append((start, end))
             elif start >= self._air_end:
@@ -477,7 +482,8 @@ class DCF:
     def _frame_end(self, s: Station, kind: int, to: Station, start: float, end: float, nav: float) -> None:
         """The frame from s has ended at its addressee: receptions, NAV/EIFS, the protocol's answer."""
         to_ok = False
-        for j, d, decodable in s.neighbours:
+        neighbours = s.neighbours
+        for j, d, decodable in neighbours:
             rx = j.rx
             e = rx[0]
             if e[0] is s:
@@ -525,7 +531,7 @@ class DCF:
             else:
                 self._fail_at(to, to.attempt_end + self.cts_timeout, False)
         # the medium is (or will be) idle again for those who sensed this frame: resume their backoff
-        for j, d, decodable in s.neighbours:
+        for j, d, decodable in neighbours:
             if j.phase == CONTEND and not j.counting:
                 self._resume(j)
         if s.phase == CONTEND and not s.counting:

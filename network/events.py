@@ -3,12 +3,14 @@
 As small as simpy's core, but callback-based (no generators) because the MACs schedule
 millions of tiny events: an event is ``[time, seq, callback, args]`` on a heap; equal times
 run in the order they were scheduled (``seq``), so a run is deterministic. Cancelling marks
-the entry dead in place (lazy deletion), which keeps cancel O(1) for backoff timers.
+the entry dead in place (lazy deletion), which keeps cancel O(1) for backoff timers; an
+event that will never be cancelled can be a plain list (:meth:`Simulator.call_at`), three
+times cheaper to make than an :class:`Event`.
 """
 
 from __future__ import annotations
 
-import heapq
+from heapq import heappop, heappush
 from itertools import count
 from typing import Any, Callable
 
@@ -42,8 +44,14 @@ class Simulator:
         if time < self.now:
             raise ValueError(f"cannot schedule at {time!r} before now ({self.now!r})")
         event = Event((time, next(self._seq), callback, args))
-        heapq.heappush(self._heap, event)
+        heappush(self._heap, event)
         return event
+
+    def call_at(self, time: float, callback: Callable[..., Any], *args: Any) -> None:
+        """Like :meth:`schedule`, for an event that is never cancelled (no handle)."""
+        if time < self.now:
+            raise ValueError(f"cannot schedule at {time!r} before now ({self.now!r})")
+        heappush(self._heap, [time, next(self._seq), callback, args])
 
     def after(self, delay: float, callback: Callable[..., Any], *args: Any) -> Event:
         return self.schedule(self.now + delay, callback, *args)
@@ -52,12 +60,12 @@ class Simulator:
         """Time of the next live event, or None."""
         heap = self._heap
         while heap and heap[0][2] is None:
-            heapq.heappop(heap)
+            heappop(heap)
         return heap[0][0] if heap else None
 
     def run(self, until: float, inclusive: bool = True) -> None:
         """Run every event with time <= ``until`` (< if not ``inclusive``); the clock ends at ``until``."""
-        heap, pop = self._heap, heapq.heappop
+        heap, pop = self._heap, heappop
         while heap:
             event = heap[0]
             t = event[0]
@@ -76,7 +84,7 @@ class Simulator:
     def run_ahead(self, until: float, inclusive: bool) -> None:
         """Like :meth:`run`, but the clock stays at the last event run, and a callback may end
         the run after itself by setting :attr:`halted` (its caller's horizon moved)."""
-        heap, pop = self._heap, heapq.heappop
+        heap, pop = self._heap, heappop
         self.halted = False
         while heap:
             event = heap[0]

@@ -166,14 +166,16 @@ class CrossLayerFederate:
         D = [lp.sampling.period for lp in experiment.loops]
         for lp in loops:
             D[lp.index] = lp.D
-        self.beta, self.gamma = step_sizes(model, utilities, D, beta=a.beta, gamma=a.gamma)
+        # ν0 (an LP: W^l) does not depend on D: computed once, not at every step of Table I
+        self.nu0 = price_scale(model, utilities)
+        self.beta, self.gamma = step_sizes(model, utilities, D, beta=a.beta, gamma=a.gamma, nu0=self.nu0)
         self._model, self._utilities, self._D = model, utilities, D
         used = {link: i for i, link in enumerate(model.links)}
         self.links = [LinkState(l, c_hat=self.capacity, phi=model.phi[used[(l.src, l.dst)]])
                       for l in self.net.link_list if (l.src, l.dst) in used]
         # prices start at the model's price scale ν0 (any ν(0) ≥ 0 converges, Proposition 2;
         # starting at 0 means the largest rates and queues flooded before the prices react)
-        nu0 = self.nu0 = price_scale(model, utilities)
+        nu0 = self.nu0
         for s in self.links:
             if a.delay_model == "profiled":  # φ_l fitted online to this link's (σ, delay) measurements
                 s.phi = ProfiledDelay(float(self.bits))
@@ -241,7 +243,8 @@ class CrossLayerFederate:
                          self.gamma[lp.control.index] * self._D[lp.index]) for lp in tuned}
         for lp in tuned:
             self._D[lp.index] = lp.D
-        _, self.gamma = step_sizes(self._model, self._utilities, self._D, beta=self.params.beta, gamma=self.params.gamma)
+        _, self.gamma = step_sizes(self._model, self._utilities, self._D, beta=self.params.beta, gamma=self.params.gamma,
+                                   nu0=self.nu0)
         for lp in tuned:
             fs, fc, mu0s, mu0c = old[lp.name]
             lp.mu["sensor"] *= self.gamma[fs] * lp.D / mu0s

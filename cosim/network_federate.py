@@ -180,7 +180,8 @@ class PacketFederate(NetworkFederate):
         self.packet_size = packet_size
         self._grant: Time = (0.0, 0)
         network.on_deliver = self._delivered
-        network.on_event = self._event if on_packet is not None else self._drop_only
+        network.on_drop = self._dropped
+        network.on_event = self._event if on_packet is not None else None
 
     def add_flow(self, name: str, loop: str, src: str, dst: str, via: list[str] | None = None) -> Flow:
         flow = super().add_flow(name, loop, src, dst)
@@ -240,14 +241,11 @@ class PacketFederate(NetworkFederate):
         if self._deliver(packet, grant):  # the receiver's request moved: RTI.lookahead may have shrunk
             self.network.sim.halted = True
 
-    def _drop_only(self, event, now, net_packet, link, reason) -> None:
-        if event == "drop":
-            net_packet.flow.tag.drop(reason)
+    def _dropped(self, net_packet, link, reason) -> None:
+        net_packet.flow.tag.drop(reason)
 
     def _event(self, event, now, net_packet, link, reason) -> None:
         flow = net_packet.flow.tag
-        if event == "drop":
-            flow.drop(reason)
         delay = now - net_packet.created if event == "receive" else 0.0
         self.on_packet(event, now, flow.name, net_packet.seq, delay, reason, link.name if link is not None else "")
 

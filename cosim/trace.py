@@ -10,7 +10,9 @@ plots directly against log time in Foxglove, Lichtblick or PlotJuggler, and the 
 Python reader decodes them with its JSON decoder. The experiment YAML, the seed and the
 package versions are in the file's metadata. Messages are formatted with ``bytes %``
 rather than ``json.dumps`` (2.5× cheaper, measured); the fields are plain finite floats.
-Small chunks keep what a crashed run wrote readable up to its last chunk.
+Chunks of 256 kB: a killed run's file is readable up to its last whole chunk (≈ 2.5 s of
+the single-hop run), and the writer's chunk index — one entry per chunk, kept in memory
+for the file's summary — grows by ≈ 0.6 MB per simulated hour of that run.
 """
 
 from __future__ import annotations
@@ -133,7 +135,7 @@ def package_versions() -> dict[str, str]:
 class TraceWriter:
     """An open MCAP file. Use as a context manager, or call :meth:`close` (idempotent)."""
 
-    def __init__(self, path: str | Path, metadata: dict[str, dict[str, str]], chunk_size: int = 64 * 1024) -> None:
+    def __init__(self, path: str | Path, metadata: dict[str, dict[str, str]], chunk_size: int = 256 * 1024) -> None:
         self.path = Path(path)
         self._file: BinaryIO = open(self.path, "wb")
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)

@@ -35,12 +35,14 @@ class Network:
         rng: np.random.Generator | None = None,
         on_event: EventHook | None = None,
         on_deliver: Callable[[Packet, float], None] | None = None,
+        on_drop: Callable[[Packet, "Link | None", str], None] | None = None,
     ) -> None:
         self.topology = topology
         self.sim = Simulator()
         self.rng = rng if rng is not None else np.random.default_rng(0)
         self.on_event = on_event
         self.on_deliver = on_deliver
+        self.on_drop = on_drop   # (packet, link, reason): the one event an owner must count without a trace
         self.links: dict[tuple[str, str], Link] = {}
         for i, (u, v) in enumerate(topology.links()):
             self.links[(u, v)] = link = Link(i, u, v, queue_limit)
@@ -138,6 +140,8 @@ class Network:
         if link is not None:
             link.stats.drop(reason)
         packet.flow.stats.drop(reason)
+        if self.on_drop is not None:
+            self.on_drop(packet, link, reason)
         if self.on_event is not None:
             self.on_event("drop", self.sim.now, packet, link, reason)
 

@@ -5,7 +5,7 @@
     ``run_experiment`` without plots, and a cProfile breakdown by subsystem;
 (b) wall time vs the number of loops (generated on a grid, fixed sampling) and vs the
     simulated time, with delivered packets, and the fitted exponent of wall ∝ packets^a;
-(c) resident memory (VmRSS, VmHWM of a fresh subprocess) vs simulated duration.
+(c) resident memory (VmRSS, VmHWM of a fresh subprocess) vs simulated duration, 60 s to 1 h.
 
     python benchmarks/bench_scale.py [--runs 3] [--quick]
 """
@@ -119,7 +119,10 @@ def single_hop(runs: int, duration: float | None) -> dict:
     prof = cProfile.Profile()
     simulate_once(exps["signals"], prof)
     on, off = statistics.median(walls["signals"]), statistics.median(walls["off"])
-    return {"simulate_trace_on": on, "simulate_trace_off": off, "tracing_overhead": on / off - 1,
+    # the overhead as the median of each round's ratio: a slow spell of the shared machine
+    # hits both runs of a round, not one level's median
+    ratio = statistics.median(a / b for a, b in zip(walls["signals"], walls["off"]))
+    return {"simulate_trace_on": on, "simulate_trace_off": off, "tracing_overhead": ratio - 1,
             "run_experiment_no_plots": statistics.median(walls["run_experiment"]), "runs": walls,
             "profile_share": breakdown(prof)}
 
@@ -189,7 +192,7 @@ def main() -> None:
         "single_hop": single_hop(args.runs, 20 if quick else None),
         "scaling": scaling(args.runs, [3, 10] if quick else [3, 10, 30, 100], 5 if quick else 20,
                            [10, 20] if quick else [60, 180, 600]),
-        "memory": memory([10, 20] if quick else [60, 180, 600]),
+        "memory": memory([10, 20] if quick else [60, 180, 600, 1800, 3600]),
     }
     s = result["single_hop"]
     print(f"(a) single hop, DCF, adaptive, medians of {args.runs}: simulate {s['simulate_trace_on']:.2f} s traced, "

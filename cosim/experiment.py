@@ -100,7 +100,9 @@ class Endpoint(Strict):
     ``parameters`` set start values, ``input_scale``/``output_scale`` convert between the
     loop's signals and the FMU's (FMU input = input_scale·u, y = output_scale·FMU output),
     ``states`` name the variables holding its state (needed by wave variables when the FMU
-    has no model exchange), ``linearization`` how its LTI model is found.
+    has no model exchange), ``linearization`` how its LTI model is found; ``isolate``
+    runs the FMU in a separate process, so that a crash of its native code fails the run
+    with a message instead of taking the co-simulation down.
     """
 
     fmu: str
@@ -114,6 +116,7 @@ class Endpoint(Strict):
     linearization: Linearization = Linearization()
     node: str | None = None
     disturbance: Disturbance | None = None
+    isolate: bool = False
 
     @model_validator(mode="after")
     def _scales_nonzero(self) -> "Endpoint":

@@ -19,7 +19,9 @@ from __future__ import annotations
 import ctypes
 import difflib
 import math
+import os
 import shutil
+import stat
 import tempfile
 import zipfile
 from pathlib import Path
@@ -79,15 +81,26 @@ class FMUModel:
             start_vars[var] = value
         self.in_vars, self.out_vars = in_vars, out_vars
 
-        self._tmpdir = tempfile.mkdtemp(prefix="cosim-fmu-")
-        with zipfile.ZipFile(path) as archive:
-            archive.extractall(self._tmpdir)
+        infos = check_archive(path, where)  # read_fmu checked it too; the file may have changed since
         self._log: list[str] = []
-        if self.kind == "ME":
-            self._init_model_exchange(md, path, where, start_vars, in_vars, out_vars, rtol)
-        else:
-            self._init_co_simulation(md, path, where, start_vars, in_vars, out_vars)
-        self._bind_scaling(input_scale, output_scale)
+        self._tmpdir = tempfile.mkdtemp(prefix="cosim-fmu-")
+        cwd = os.getcwd()
+        try:  # the folder goes with any failure from here on (close() removes it)
+            try:
+                extract_archive(path, infos, self._tmpdir)
+            except FMUError:
+                raise
+            except Exception as e:  # a bad CRC, a truncated entry, an unsupported compression, a full disk
+                raise FMUError(f"{where}: {path}: cannot be extracted ({_first_line(e)})") from None
+            if self.kind == "ME":
+                self._init_model_exchange(md, path, where, start_vars, in_vars, out_vars, rtol)
+            else:
+                self._init_co_simulation(md, path, where, start_vars, in_vars, out_vars)
+            self._bind_scaling(input_scale, output_scale)
+        except BaseException:
+            os.chdir(cwd)  # fmpy leaves the process in binaries/<platform> when the library fails to load
+            self.close()
+            raise
 
     def _init_co_simulation(self, md, path, where, start_vars, in_vars, out_vars) -> None:
         identifier = md.coSimulation.modelIdentifier
@@ -237,7 +250,7 @@ class FMUModel:
         for i, v in enumerate(values):
             self._y_raw[i] = v
         if not all(math.isfinite(v) for v in values):
-            raise SimulationError(f"{self.label}: output is not finite after the step ending at t={t:.6g} s")
+            self._not_finite(t, "the step ending at")
 
     def _me_step(self, t: float, h: float) -> None:
         """Hold ``u`` and integrate from ``t`` to ``t + h`` with CVode, through events."""
@@ -278,7 +291,7 @@ class FMUModel:
         """``step(t, h)`` with everything it touches bound as locals (the hot path)."""
         c, set_, do, get = self._c, self._set, self._do, self._get
         in_vr, nu, u, out_vr, ny, y = self._in_vr, self._nu, self.u, self._out_vr, self._ny, self.y
-        fail, isfinite, fmi2 = self._fail, math.isfinite, self.fmi_version.startswith("2")
+        fail, isfinite, fmi2, not_finite = self._fail, math.isfinite, self.fmi_version.startswith("2"), self._not_finite
         names = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal") if fmi2 else ("fmi3SetFloat64", "fmi3DoStep", "fmi3GetFloat64")
         extra = self._step_args
 
@@ -294,8 +307,7 @@ class FMUModel:
             if s > 1:
                 fail(names[2], s, t + h)
             if not isfinite(sum(y)):
-                bad = next(v for v in y if not isfinite(v))
-                raise SimulationError(f"{self.label}: output is not finite ({bad}) after doStep at t={t:.6g} s")
+                not_finite(t)
 
         return step
 
@@ -325,6 +337,12 @@ class FMUModel:
     def _check(self, status: int, call: str, t: float) -> None:
         if status > 1:
             self._fail(call, status, t)
+
+    def _not_finite(self, t: float, after: str = "doStep at") -> None:
+        """Raise for the first non-finite output (its name: the order of ``outputs``)."""
+        i, bad = next((i, v) for i, v in enumerate(self._y_raw) if not math.isfinite(v))
+        what = "NaN" if math.isnan(bad) else f"not finite ({bad})"
+        raise SimulationError(f"{self.label}: output {self.out_vars[i].name!r} is {what} after {after} t={t:.6g} s")
 
     def _fail(self, call: str, status: int, t: float) -> None:
         name = STATUS[status] if 0 <= status < len(STATUS) else str(status)
@@ -400,13 +418,18 @@ def read_fmu(path: str | Path, where: str = ""):
     where = where or path.name
     if not path.is_file():
         raise FMUError(f"{where}: FMU file {str(path)!r} not found")
-    try:
-        from xml.etree import ElementTree
+    check_archive(path, where)
+    from xml.etree import ElementTree
 
+    try:
         with zipfile.ZipFile(path) as archive:
-            version = ElementTree.fromstring(archive.read("modelDescription.xml")).get("fmiVersion") or "?"
+            text = archive.read("modelDescription.xml")
     except Exception as e:
         raise FMUError(f"{where}: {path}: not a readable FMU ({_first_line(e)})") from None
+    try:
+        version = ElementTree.fromstring(text).get("fmiVersion") or "?"
+    except ElementTree.ParseError as e:
+        raise FMUError(f"{where}: {path}: modelDescription.xml is not well-formed XML ({_first_line(e)})") from None
     if not (version.startswith("2.") or version.startswith("3.")):
         raise FMUError(f"{where}: {path.name} is FMI {version}; supported are FMI 2.0 and 3.0 (re-export it as FMI 2 or 3)")
     try:
@@ -430,6 +453,65 @@ def read_fmu(path: str | Path, where: str = ""):
         raise FMUError(f"{where}: {path.name} has no binary for this platform ({binary} missing; it has "
                        f"{', '.join(have) or 'no binaries'}); {hint}")
     return md
+
+
+MAX_UNCOMPRESSED = 1 << 30  # bytes: an FMU larger than 1 GiB unpacked is refused (zip bomb)
+MAX_ENTRIES = 10000
+
+
+def check_archive(path: Path, where: str) -> list[zipfile.ZipInfo]:
+    """The entries of the FMU archive ``path`` after the checks that precede any
+    extraction: a zip file holding modelDescription.xml, every entry a regular file or
+    folder whose name stays inside the extraction folder (no ``..``, absolute, drive or
+    backslash forms, no symbolic links), at most :data:`MAX_ENTRIES` entries and
+    :data:`MAX_UNCOMPRESSED` bytes unpacked. Raises FMUError naming ``where`` and the file."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            infos = archive.infolist()
+    except zipfile.BadZipFile:
+        raise FMUError(f"{where}: {path}: not an FMU (not a zip archive)") from None
+    except OSError as e:
+        raise FMUError(f"{where}: {path}: cannot be read ({_first_line(e)})") from None
+    if len(infos) > MAX_ENTRIES:
+        raise FMUError(f"{where}: {path}: refused, the archive has {len(infos)} entries (at most {MAX_ENTRIES})")
+    total = 0
+    for info in infos:
+        name = info.filename
+        if _unsafe_name(name):
+            raise FMUError(f"{where}: {path}: refused, archive entry {name!r} would be written outside the extraction folder")
+        mode = info.external_attr >> 16
+        if stat.S_ISLNK(mode):
+            raise FMUError(f"{where}: {path}: refused, archive entry {name!r} is a symbolic link")
+        if info.create_system == 3 and stat.S_IFMT(mode) not in (0, stat.S_IFREG, stat.S_IFDIR):
+            raise FMUError(f"{where}: {path}: refused, archive entry {name!r} is not a regular file or folder")
+        if info.flag_bits & 0x1:
+            raise FMUError(f"{where}: {path}: refused, archive entry {name!r} is encrypted")
+        total += info.file_size
+    if total > MAX_UNCOMPRESSED:
+        raise FMUError(f"{where}: {path}: refused, the archive unpacks to {total / 2**20:.0f} MiB "
+                       f"(at most {MAX_UNCOMPRESSED / 2**20:.0f} MiB)")
+    if "modelDescription.xml" not in {i.filename for i in infos}:
+        raise FMUError(f"{where}: {path}: not an FMU (the archive has no modelDescription.xml)")
+    return infos
+
+
+def _unsafe_name(name: str) -> bool:
+    """An archive name that is absolute, has a drive or a backslash, or climbs with ``..``."""
+    if not name or "\\" in name or "\0" in name or name.startswith("/") or (len(name) > 1 and name[1] == ":"):
+        return True
+    return any(part == ".." for part in name.split("/"))
+
+
+def extract_archive(path: Path, infos: list[zipfile.ZipInfo], folder: str) -> None:
+    """Extract the checked entries of ``path`` into ``folder``, no byte beyond the sizes
+    the archive declares (zipfile stops every entry at its declared size and checks its CRC)."""
+    root = os.path.realpath(folder)
+    with zipfile.ZipFile(path) as archive:
+        for info in infos:
+            target = os.path.realpath(os.path.join(root, info.filename))
+            if os.path.commonpath([root, target]) != root:  # defensive: check_archive refused these
+                raise FMUError(f"{path}: archive entry {info.filename!r} escapes the extraction folder")
+            archive.extract(info, root)
 
 
 def check_start_value(var, value, where: str, fmu: str) -> None:

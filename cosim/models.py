@@ -186,7 +186,8 @@ def with_linear_model(ep: ResolvedEndpoint, why: str) -> ResolvedEndpoint:
 
 
 def open_endpoint(loop, role: str, where: str):
-    """Resolve, check and load one end of a loop: (FMUModel, ResolvedEndpoint).
+    """Resolve, check and load one end of a loop: (FMUModel, ResolvedEndpoint) — an
+    :class:`cosim.isolated.IsolatedFMU` (same interface) when the endpoint says ``isolate``.
 
     The model's outputs are (output, states...) with wave variables on, (output) otherwise;
     its inputs (input[, disturbance]). What :func:`cosim.run.load_models` does per endpoint.
@@ -201,9 +202,25 @@ def open_endpoint(loop, role: str, where: str):
     if loop.wave.enabled:
         ep = with_linear_model(ep, "wave variables")
         outputs += list(ep.states)
+    if getattr(spec, "isolate", False):  # in a process of its own: a crash there is a failed run here
+        from .isolated import IsolatedFMU as FMUModel  # noqa: F811
     model = FMUModel(ep.path, inputs, outputs, ep.start_values, label=f"{loop.name}.{role}", where=where,
                      input_scale=ep.input_scale, output_scale=ep.output_scale)
     return model, ep
+
+
+FAULT_KINDS = {0: "none", 1: "doStep returns Error", 2: "doStep returns Discard", 3: "outputs become NaN",
+               4: "the process aborts (SIGABRT)", 5: "getting the outputs returns Error", 6: "the process crashes (SIGSEGV)"}
+
+
+def check_fault_parameter(key: str, value: Any, where: str) -> None:
+    """``fault_time`` a finite number (s; negative: never), ``fault_kind`` one of FAULT_KINDS."""
+    if key == "fault_time":
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+            raise ConfigError(f"{where}: expected a finite time in s (negative: never), got {value!r}")
+    elif isinstance(value, bool) or not isinstance(value, int) or value not in FAULT_KINDS:
+        kinds = ", ".join(f"{k} {v}" for k, v in FAULT_KINDS.items())
+        raise ConfigError(f"{where}: expected one of {kinds}; got {value!r}")
 
 
 def builtin_lti(spec: Endpoint, where: str) -> LTI:
@@ -211,6 +228,7 @@ def builtin_lti(spec: Endpoint, where: str) -> LTI:
     params = dict(BUILTIN_MODELS[spec.fmu])
     for key, value in spec.parameters.items():
         if key in FAULTS:
+            check_fault_parameter(key, value, f"{where}.parameters.{key}")
             continue
         if key not in MATRICES:
             import difflib

@@ -10,6 +10,7 @@
 #include "lti_core.h"
 
 #include <math.h>
+#include <signal.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -17,7 +18,7 @@
 
 #define MAXN (3 * LTI_NX_MAX)
 
-static const char *const fault_names[] = {"none", "error", "discard", "nan", "abort"};
+static const char *const fault_names[] = {"none", "error", "discard", "nan", "abort", "get_error", "segv"};
 
 /* ---------------------------------------------------------------- linear algebra
  * All matrices are dense row-major n x n with stride n. */
@@ -278,9 +279,12 @@ static RealRef find_real(LtiModel *m, unsigned vr)
 
 LtiStatus lti_get_real(LtiModel *m, unsigned vr, double *value)
 {
-    const int nan = m->s.nan_outputs;
+    const int nan = m->s.nan_outputs == 1;
     RealRef r;
     unsigned k;
+
+    if (m->s.nan_outputs == 2 && vr >= LTI_VR_Y && vr < LTI_VR_X + LTI_NX_MAX)
+        return fail(m, LTI_ERROR, "injected fault 'get_error': output value reference %u not available", vr);
 
     /* before initialization has finished, the state tracks x0 */
     if (!m->s.running) memcpy(m->s.x, m->x0, sizeof m->x0);
@@ -325,7 +329,7 @@ static int *find_int(LtiModel *m, unsigned vr, const char **name, int *lo, int *
     case LTI_VR_NU: *name = "nu"; *lo = 1; *hi = LTI_NU_MAX; return &m->nu;
     case LTI_VR_NY: *name = "ny"; *lo = 1; *hi = LTI_NY_MAX; return &m->ny;
     case LTI_VR_NW: *name = "nw"; *lo = 0; *hi = LTI_NW_MAX; return &m->nw;
-    case LTI_VR_FAULT_KIND: *name = "fault_kind"; *lo = 0; *hi = LTI_FAULT_ABORT; return &m->fault_kind;
+    case LTI_VR_FAULT_KIND: *name = "fault_kind"; *lo = 0; *hi = LTI_FAULT_MAX; return &m->fault_kind;
     default: return NULL;
     }
 }
@@ -400,6 +404,8 @@ LtiStatus lti_do_step(LtiModel *m, double t_start, double h)
         case LTI_FAULT_ERROR: return LTI_ERROR;
         case LTI_FAULT_DISCARD: return LTI_DISCARD;
         case LTI_FAULT_ABORT: fprintf(stderr, "ncs_lti: %s\n", m->msg); fflush(stderr); abort();
+        case LTI_FAULT_SEGV: fprintf(stderr, "ncs_lti: %s\n", m->msg); fflush(stderr); raise(SIGSEGV); abort();
+        case LTI_FAULT_GET_ERROR: m->s.nan_outputs = 2; break; /* step normally, outputs fail */
         default: m->s.nan_outputs = 1; break; /* LTI_FAULT_NAN: step normally */
         }
     }

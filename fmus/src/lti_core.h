@@ -69,8 +69,11 @@ enum {
     LTI_FAULT_ERROR = 1,   /* doStep returns error */
     LTI_FAULT_DISCARD = 2, /* doStep returns discard, time does not advance */
     LTI_FAULT_NAN = 3,     /* step succeeds, outputs read NaN from then on */
-    LTI_FAULT_ABORT = 4    /* abort() the process */
+    LTI_FAULT_ABORT = 4,   /* abort() the process (SIGABRT) */
+    LTI_FAULT_GET_ERROR = 5, /* step succeeds, getting an output returns error from then on */
+    LTI_FAULT_SEGV = 6     /* raise SIGSEGV (the process dies as on a bad memory access) */
 };
+#define LTI_FAULT_MAX LTI_FAULT_SEGV
 
 /* Everything that changes during a run: this is the saved FMU state. */
 typedef struct {
@@ -79,7 +82,7 @@ typedef struct {
     double u[LTI_NU_MAX];
     double w[LTI_NW_MAX];
     double y_avg[LTI_NY_MAX];
-    int nan_outputs; /* latched by LTI_FAULT_NAN */
+    int nan_outputs; /* latched by LTI_FAULT_NAN (1) or LTI_FAULT_GET_ERROR (2) */
     int running;     /* initialization finished: parameters are frozen */
 } LtiState;
 

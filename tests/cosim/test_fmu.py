@@ -82,6 +82,6 @@ def test_a_failing_fmu_call_names_the_fmu_time_and_call():
 def test_a_nan_output_stops_the_step():
     start = lti_start_values(A, B, C, D) | {"fault_time": 0.0, "fault_kind": 3}
     model = FMUModel(build_fmu(3), ["u[1]"], ["y[1]"], start, label="p")
-    with pytest.raises(SimulationError, match="not finite"):
+    with pytest.raises(SimulationError, match=r"^p: output 'y\[1\]' is NaN after doStep at t=0 s$"):
         model.step(0.0, 0.1)
     model.close()

@@ -171,7 +171,7 @@ def test_out_of_range_dimension_is_an_error(open_lti, fmi_version):
     with pytest.raises(FMICallException):
         f.set({"nx": 9})
     assert any("nx" in m and "0..8" in m for _, m in f.messages), f.messages
-    for name, bad in (("nu", 0), ("ny", 5), ("nw", -1), ("fault_kind", 5)):
+    for name, bad in (("nu", 0), ("ny", 5), ("nw", -1), ("fault_kind", 7)):
         with pytest.raises(FMICallException):
             f.set({name: bad})
     assert f.get_int(["nx", "nu", "ny", "nw"]) == [1, 1, 1, 1]  # rejected values were not stored

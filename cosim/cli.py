@@ -6,6 +6,7 @@ Errors the user can fix print one line (``cosim: error: …``) and exit with cod
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import time
 from pathlib import Path
@@ -14,7 +15,7 @@ from .errors import ConfigError, CosimError
 
 
 def _run(args: argparse.Namespace) -> int:
-    from .experiment import load_experiment
+    from .experiment import check_network, load_experiment
     from .run import run_experiment
 
     overrides = list(args.set or [])
@@ -22,9 +23,11 @@ def _run(args: argparse.Namespace) -> int:
         overrides.append(f"seed={args.seed}")
     if args.duration is not None:
         overrides.append(f"duration={args.duration}")
-    experiment, _ = load_experiment(args.experiment, overrides)
-    out = Path(args.out) if args.out else Path("runs") / experiment.name
+    # schema, names and the resource budget, then the geometry: all before anything is loaded or written
+    experiment, _ = load_experiment(args.experiment, overrides, force=args.force)
     text = Path(args.experiment).read_text(encoding="utf-8")
+    check_network(experiment, args.experiment, text, overrides)
+    out = Path(args.out) if args.out else Path("runs") / experiment.name
     live = None
     if args.live:
         from .live import LivePublisher
@@ -57,10 +60,12 @@ def _run(args: argparse.Namespace) -> int:
 def _network(args: argparse.Namespace) -> int:
     import json
 
-    from .experiment import load_experiment
+    from .experiment import check_network, load_experiment
     from .packet_network import network_study
 
-    experiment, _ = load_experiment(args.experiment, list(args.set or []))
+    overrides = list(args.set or [])
+    experiment, _ = load_experiment(args.experiment, overrides, force=args.force)
+    check_network(experiment, args.experiment, Path(args.experiment).read_text(encoding="utf-8"), overrides)
     try:
         periods = [float(x) for x in args.periods.split(",")] if args.periods else [lp.sampling.period for lp in experiment.loops[:1]]
     except ValueError:
@@ -155,7 +160,8 @@ def _sweep(args: argparse.Namespace) -> int:
     from .sweep import run_sweep
 
     start = time.perf_counter()
-    result = run_sweep(args.sweep, out=args.out, workers=args.workers, scheduler=args.scheduler, progress=not args.quiet)
+    result = run_sweep(args.sweep, out=args.out, workers=args.workers, scheduler=args.scheduler, progress=not args.quiet,
+                       force=args.force)
     done = sum(not r.get("skipped") and r["status"] == "completed" for r in result.records)
     skipped = sum(bool(r.get("skipped")) for r in result.records)
     if not args.quiet:
@@ -204,6 +210,8 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--set", action="append", metavar="PATH=VALUE",
                      help="override any field by its dotted path, e.g. loops.0.sampling.period=0.01 (repeatable)")
     run.add_argument("-q", "--quiet", action="store_true", help="no progress bar, no summary")
+    run.add_argument("--force", action="store_true", help="run even if the estimated wall time, memory or trace size "
+                     "exceeds the limits (24 h, 16 GB, 100 GB; cosim.budget)")
     run.add_argument("--network-from", metavar="TRACE", help="replace the network by the per-packet delays and losses "
                      "recorded in TRACE (trace.level=packets), matched by flow and sequence number")
     run.add_argument("--live", action="store_true", help="publish the trace while simulating on a Foxglove WebSocket (127.0.0.1)")
@@ -224,6 +232,7 @@ def parser() -> argparse.ArgumentParser:
     net.add_argument("--duration", type=float, help="simulated seconds per sampling time (default: the experiment's)")
     net.add_argument("--set", action="append", metavar="PATH=VALUE", help="override a field (repeatable)")
     net.add_argument("--json", action="store_true", help="print the rows as JSON")
+    net.add_argument("--force", action="store_true", help="skip the resource estimate's limits (as cosim run --force)")
     net.set_defaults(func=_network)
 
     util = sub.add_parser("utility", help="the loops' utility functions U(z) (paper eq. 13)")
@@ -245,6 +254,7 @@ def parser() -> argparse.ArgumentParser:
     swp.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask distributed scheduler instead, e.g. tcp://127.0.0.1:8786")
     swp.add_argument("--out", help="output directory (default sweeps/<name>); a rerun skips the variants done")
     swp.add_argument("-q", "--quiet", action="store_true", help="no progress, no summary")
+    swp.add_argument("--force", action="store_true", help="run variants even if their resource estimate is over the limits")
     swp.set_defaults(func=_sweep)
 
     ins = sub.add_parser("inspect", help="a third-party FMU's interfaces and variables, and a YAML endpoint for it")
@@ -263,11 +273,21 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
+    try:  # SIGTERM (kill, a batch system, a container's stop) is Ctrl-C: the same clean stop, exit 130
+        previous = signal.signal(signal.SIGTERM, signal.default_int_handler)
+    except ValueError:  # not the main thread: leave signals alone
+        previous = None
     try:
         return args.func(args)
     except CosimError as e:
         print(f"cosim: error: {e}", file=sys.stderr)
         return e.exit_code
+    except KeyboardInterrupt:  # before or after a run's own handling (loading, writing plots)
+        print("cosim: interrupted", file=sys.stderr)
+        return 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

@@ -10,6 +10,10 @@ class CosimError(Exception):
 
     exit_code = 2
 
+    def __init__(self, message: str = "", *args) -> None:
+        # one line whatever the message quotes (a multi-line --set value, a key with a newline)
+        super().__init__(str(message).replace("\r", "\\r").replace("\n", "\\n"), *args)
+
 
 class ConfigError(CosimError):
     """The experiment file (or a ``--set`` override) is invalid."""

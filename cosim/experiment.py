@@ -8,16 +8,29 @@ expected. YAML is loaded with ``yaml.SafeLoader``: no object construction from t
 from __future__ import annotations
 
 import difflib
+import re
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from .errors import ConfigError
 
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegativeFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+Probability = Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)]
+# A name that becomes a directory (runs/<name>) or part of a flow name (<loop>/sensor): one
+# path component, no separators or control characters.
+def _not_dots(name: str) -> str:
+    if name in (".", ".."):
+        raise ValueError(f"expected a name, not {name!r}")
+    return name
+
+
+Name = Annotated[str, Field(min_length=1, max_length=100, pattern=r"^[^/\\\x00-\x1f\x7f]+$"), AfterValidator(_not_dots)]
+MSDU_MAX = 2304  # bytes: the largest 802.11 MAC service data unit (IEEE Std 802.11-2016 §9.2.4.7)
 
 
 class Strict(BaseModel):
@@ -33,8 +46,8 @@ class Reference(Strict):
 
     kind: Literal["sine"] = "sine"
     period: PositiveFloat = 1.0
-    amplitude: Annotated[float, Field(allow_inf_nan=False)] = 1.0
-    offset: Annotated[float, Field(allow_inf_nan=False)] = 0.0
+    amplitude: FiniteFloat = 1.0
+    offset: FiniteFloat = 0.0
     form: Literal["time", "per_sample"] = "time"
     samples: Annotated[int, Field(gt=0)] = 80
 
@@ -168,7 +181,7 @@ class Loop(Strict):
     """One loop; ``utility`` (a table of U at sampling times) replaces the utility function
     the adaptive policy would compute from the models (eq. 13)."""
 
-    name: str
+    name: Name
     plant: Endpoint
     controller: Endpoint
     sampling: Sampling
@@ -185,7 +198,7 @@ class Loop(Strict):
 
 class NetworkBase(Strict):
     capacity: PositiveFloat = 2e6
-    packet_size: Annotated[int, Field(gt=0)] = 260
+    packet_size: Annotated[int, Field(gt=0, le=65535)] = 260  # bytes
 
 
 class IdealNetwork(NetworkBase):
@@ -199,7 +212,7 @@ class FixedNetwork(NetworkBase):
 
     kind: Literal["fixed"]
     delay: NonNegativeFloat = 0.0
-    loss: Annotated[float, Field(ge=0, lt=1)] = 0.0
+    loss: Annotated[float, Field(ge=0, lt=1, allow_inf_nan=False)] = 0.0
 
 
 class LineTopology(Strict):
@@ -222,7 +235,7 @@ class RandomTopology(Strict):
 class Topology(Strict):
     """Node positions [m]: explicit ``nodes`` or one generator (``line``, ``grid``, ``random``)."""
 
-    nodes: dict[str, tuple[float, float]] | None = None
+    nodes: Annotated[dict[Name, tuple[FiniteFloat, FiniteFloat]], Field(min_length=2)] | None = None
     line: LineTopology | None = None
     grid: GridTopology | None = None
     random: RandomTopology | None = None
@@ -239,11 +252,11 @@ class Loss(Strict):
     """Loss per transmission attempt: ``bernoulli`` (p) or ``gilbert_elliott`` bursts."""
 
     model: Literal["none", "bernoulli", "gilbert_elliott"] = "none"
-    p: Annotated[float, Field(ge=0, le=1)] = 0.0
-    p_gb: Annotated[float, Field(ge=0, le=1)] = 0.01
-    p_bg: Annotated[float, Field(ge=0, le=1)] = 0.3
-    loss_good: Annotated[float, Field(ge=0, le=1)] = 0.0
-    loss_bad: Annotated[float, Field(ge=0, le=1)] = 1.0
+    p: Probability = 0.0
+    p_gb: Probability = 0.01
+    p_bg: Probability = 0.3
+    loss_good: Probability = 0.0
+    loss_bad: Probability = 1.0
 
 
 class DCFOptions(Strict):
@@ -292,7 +305,7 @@ class PacketNetwork(NetworkBase):
     cs_range: PositiveFloat = 250.0
     queue_limit: Annotated[int, Field(ge=1)] = 50
     loss: Loss = Loss()
-    routes: dict[str, list[str]] = Field(default_factory=dict)
+    routes: dict[str, Annotated[list[str], Field(min_length=2)]] = Field(default_factory=dict)
     dcf: DCFOptions = DCFOptions()
     maxweight: MaxWeightOptions = MaxWeightOptions()
 
@@ -301,6 +314,14 @@ class PacketNetwork(NetworkBase):
         if self.cs_range < self.tx_range:
             raise ValueError(f"cs_range ({self.cs_range} m) must be >= tx_range ({self.tx_range} m)")
         return self
+
+    @field_validator("packet_size")
+    @classmethod
+    def _fits_a_frame(cls, v: int) -> int:
+        if v > MSDU_MAX:
+            raise ValueError(f"a {v}-byte packet does not fit an 802.11 frame: expected at most {MSDU_MAX} bytes "
+                             f"(the largest MSDU), got {v}")
+        return v
 
 
 Network = Annotated[Union[IdealNetwork, FixedNetwork, PacketNetwork], Field(discriminator="kind")]
@@ -348,7 +369,7 @@ class Adaptation(Strict):
 
 
 class Experiment(Strict):
-    name: str
+    name: Name
     duration: PositiveFloat
     seed: Annotated[int, Field(ge=0)] = 0
     reference: Reference = Reference()
@@ -398,7 +419,7 @@ class Generate(Strict):
     count: Annotated[int, Field(ge=1, le=10000)]
     hops: Union[Annotated[int, Field(ge=1)], tuple[Annotated[int, Field(ge=1)], Annotated[int, Field(ge=1)]]] = 1
     seed: Annotated[int, Field(ge=0)] = 0
-    prefix: str = "loop"
+    prefix: Annotated[str, Field(max_length=50, pattern=r"^[^/\\\x00-\x1f\x7f]*$")] = "loop"
     per_node: Annotated[int, Field(ge=1)] = 1
     plant: Endpoint = Endpoint(fmu="robot_joint")
     controller: Endpoint = Endpoint(fmu="pi_controller")
@@ -433,14 +454,18 @@ class _GeneratorInput(BaseModel):
     network: Network
 
 
-def expand_loops(raw: dict, filename: str = "<string>", root: yaml.Node | None = None, overrides=()) -> None:
-    """Replace ``raw["generate"]`` by the loops it describes (in ``raw["loops"]``), in place."""
+def expand_loops(raw: dict, filename: str = "<string>", root: yaml.Node | None = None, overrides=(),
+                 force: bool = False) -> None:
+    """Replace ``raw["generate"]`` by the loops it describes (in ``raw["loops"]``), in place.
+
+    The generator builds the topology: unless ``force``, one beyond :mod:`cosim.budget`'s
+    memory limit is refused first."""
     import numpy as np
 
     if raw.get("loops") is not None:
         raise ConfigError(f"{filename}: generate: give either loops or generate, not both")
     kind = raw["network"].get("kind") if isinstance(raw.get("network"), dict) else None
-    if kind in _NETWORK_KINDS - {"packet"}:
+    if isinstance(kind, str) and kind in _NETWORK_KINDS - {"packet"}:
         raise ConfigError(f"{filename}: generate: places loops on a topology: needs network.kind: packet (got {kind!r})")
     try:
         given = _GeneratorInput.model_validate(raw)
@@ -448,6 +473,11 @@ def expand_loops(raw: dict, filename: str = "<string>", root: yaml.Node | None =
         raise ConfigError(_describe(e, filename, root, raw, overrides, model=_GeneratorInput)) from None
     gen, net = given.generate, given.network
     from network.topology import Topology, TopologyError
+
+    from . import budget
+
+    if not force:
+        budget.check_topology(net, filename, root, overrides)
 
     from .packet_network import positions
 
@@ -518,47 +548,172 @@ def _place(topology, count: int, lo: int, hi: int, per_node: int, rng) -> list[t
 # ---------------------------------------------------------------- loading
 
 
-def load_experiment(path: str | Path, overrides: list[str] = ()) -> tuple[Experiment, dict]:
+def load_experiment(path: str | Path, overrides: list[str] = (), force: bool = False) -> tuple[Experiment, dict]:
     """Load, override and validate an experiment file; return the model and the raw dict.
 
     ``overrides`` are ``PATH=VALUE`` strings: PATH is dotted (``loops.0.sampling.period``),
-    VALUE is parsed as a YAML scalar or flow collection.
+    VALUE is parsed as a YAML scalar or flow collection. ``force`` skips the resource
+    budget (:mod:`cosim.budget`).
     """
     path = Path(path)
     try:
+        size = path.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise ConfigError(f"{path}: {size / 1e6:.0f} MB: an experiment file is at most {MAX_FILE_BYTES // 10**6} MB "
+                              f"(use generate: for many loops)")
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise ConfigError(f"{path}: no such experiment file") from None
     except (OSError, UnicodeDecodeError) as e:
-        raise ConfigError(f"{path}: cannot read: {e}") from None
-    return parse_experiment(text, str(path), overrides)
+        raise ConfigError(f"{path}: cannot read: {e}".splitlines()[0]) from None
+    return parse_experiment(text, str(path), overrides, force=force)
 
 
-def parse_experiment(text: str, filename: str = "<string>", overrides: list[str] = ()) -> tuple[Experiment, dict]:
+MAX_FILE_BYTES = 16 * 10**6   # bytes of YAML text
+MAX_DEPTH = 64                # nesting of mappings and sequences
+MAX_NODES = 10**6             # YAML nodes, aliases expanded (a "billion laughs" file stops here)
+
+
+def read_yaml(text: str, filename: str = "<string>") -> tuple[yaml.Node | None, Any]:
+    """Safe YAML: (the node tree, for line numbers; the plain data). Any problem — syntax,
+    a tag that would construct an object, a duplicate key, nesting or alias expansion past
+    the limits — is one ConfigError line."""
+    if len(text) > MAX_FILE_BYTES:
+        raise ConfigError(f"{filename}: {len(text) / 1e6:.0f} MB of YAML: at most {MAX_FILE_BYTES // 10**6} MB")
+    loader = None
     try:
-        root = yaml.compose(text, Loader=yaml.SafeLoader)
-        raw = yaml.safe_load(text)
+        loader = yaml.SafeLoader(text)  # reads (and checks the characters of) the text at once
+        root = loader.get_single_node()
+        if root is not None:
+            _check_tree(root, filename)
+        raw = loader.construct_document(root) if root is not None else None
     except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
+        mark = getattr(e, "problem_mark", None) or getattr(e, "context_mark", None)
         where = f":{mark.line + 1}" if mark is not None else ""
         problem = getattr(e, "problem", None) or str(e).splitlines()[0]
-        raise ConfigError(f"{filename}{where}: invalid YAML: {problem}") from None
+        context = getattr(e, "context", None) or ""
+        if context.startswith("expected"):  # e.g. "expected a single document in the stream, but found another document"
+            problem = f"{context}, {problem}"
+        if isinstance(e, yaml.constructor.ConstructorError) and "could not determine a constructor" in problem:
+            problem = f"{problem.split('for the tag')[-1].strip()} tag: only plain YAML data is accepted"
+        raise ConfigError(f"{filename}{where}: invalid YAML: {' '.join(problem.split())}") from None
+    except RecursionError:
+        raise ConfigError(f"{filename}: invalid YAML: nested too deeply") from None
+    except ValueError as e:  # e.g. an integer of more than 4300 digits
+        raise ConfigError(f"{filename}: invalid YAML: {str(e).splitlines()[0]}") from None
+    finally:
+        if loader is not None:
+            loader.dispose()
+    return root, raw
+
+
+def _check_tree(root: yaml.Node, filename: str) -> None:
+    """Duplicate keys, nesting depth, recursive aliases and the size with aliases expanded."""
+    sizes: dict[int, int] = {}
+    active: set[int] = set()
+
+    def size(node: yaml.Node, depth: int) -> int:
+        key = id(node)
+        if key in sizes:
+            return sizes[key]
+        line = node.start_mark.line + 1
+        if key in active:
+            raise ConfigError(f"{filename}:{line}: invalid YAML: an alias refers to a node that contains it")
+        if depth > MAX_DEPTH:
+            raise ConfigError(f"{filename}:{line}: invalid YAML: nested deeper than {MAX_DEPTH} levels")
+        total = 1
+        if isinstance(node, (yaml.MappingNode, yaml.SequenceNode)):
+            active.add(key)
+            if isinstance(node, yaml.MappingNode):
+                seen: dict[tuple, int] = {}
+                for k, _ in node.value:
+                    if isinstance(k, yaml.ScalarNode) and k.tag != "tag:yaml.org,2002:merge":
+                        if (k.tag, k.value) in seen:
+                            raise ConfigError(f"{filename}:{k.start_mark.line + 1}: invalid YAML: duplicate key "
+                                              f"{_short(k.value)} (first at line {seen[k.tag, k.value]})")
+                        seen[k.tag, k.value] = k.start_mark.line + 1
+                children = [c for pair in node.value for c in pair]
+            else:
+                children = node.value
+            for child in children:
+                total += size(child, depth + 1)
+                if total > MAX_NODES:
+                    raise ConfigError(f"{filename}:{line}: invalid YAML: more than {MAX_NODES:.0e} values with aliases "
+                                      f"expanded")
+            active.discard(key)
+        sizes[key] = total
+        return total
+
+    size(root, 0)
+
+
+def parse_experiment(text: str, filename: str = "<string>", overrides: list[str] = (),
+                     force: bool = False) -> tuple[Experiment, dict]:
+    """Validate an experiment given as YAML text (see :func:`load_experiment`).
+
+    Beyond the schema: every node a loop or a route names exists, and the resources the
+    run needs are within :mod:`cosim.budget`'s limits (unless ``force``). What needs the
+    geometry — isolated nodes, connectivity — is :func:`check_network`.
+    """
+    root, raw = read_yaml(text, filename)
     if not isinstance(raw, dict):
         raise ConfigError(f"{filename}: expected a mapping of experiment fields at the top level")
     if "generate" in raw:  # overrides of the generated loops apply after the expansion
         for item in overrides:
             if not item.startswith("loops."):
                 apply_override(raw, item, filename)
-        expand_loops(raw, filename, root, overrides)
+        expand_loops(raw, filename, root, overrides, force=force)
         overrides_left = [item for item in overrides if item.startswith("loops.")]
     else:
         overrides_left = overrides
     for item in overrides_left:
         apply_override(raw, item, filename)
     try:
-        return Experiment.model_validate(raw), raw
+        experiment = Experiment.model_validate(raw)
     except ValidationError as e:
         raise ConfigError(_describe(e, filename, root, raw, overrides)) from None
+    except RecursionError:
+        raise ConfigError(f"{filename}: a value is nested too deeply") from None
+    from . import budget
+    from .packet_network import name_problem
+
+    problem = name_problem(experiment)
+    if problem is not None:
+        raise ConfigError(locate(filename, root, *problem, overrides=overrides))
+    if not force:
+        budget.check(experiment, filename, root, overrides)
+    return experiment, raw
+
+
+def locate(filename: str, root: yaml.Node | None, loc: tuple | list, text: str, line_loc=None, overrides=()) -> str:
+    """``file:line: field: text`` for a problem at the dotted ``loc`` (``--set …`` if an
+    override put the value there); the line is that of ``line_loc`` if given."""
+    loc = list(loc)
+    dotted = ".".join(str(p) for p in loc)
+    field = dotted or "(top level)"
+    for item in overrides:
+        path = item.partition("=")[0]
+        if path and (dotted == path or dotted.startswith(path + ".") or path.startswith(dotted + ".")):
+            return f"--set {item}: {field}: {text}"
+    line = yaml_line(root, list(line_loc) if line_loc is not None else loc)
+    return f"{filename}:{line}: {field}: {text}" if line else f"{filename}: {field}: {text}"
+
+
+def check_network(experiment: Experiment, filename: str = "<string>", text: str | None = None, overrides=()) -> None:
+    """The checks that need the topology built: nodes out of range of everyone, loops whose
+    plant and controller are not connected, explicit routes over missing links. A
+    ConfigError line with file:line (``text`` is the file's YAML, for the lines)."""
+    from .packet_network import network_problem
+
+    problem = network_problem(experiment)
+    if problem is not None:
+        root = None
+        if text is not None:
+            try:
+                root = read_yaml(text, filename)[0]
+            except ConfigError:
+                pass
+        raise ConfigError(locate(filename, root, *problem, overrides=overrides))
 
 
 def apply_override(raw: dict, item: str, filename: str = "<string>") -> None:
@@ -567,8 +722,8 @@ def apply_override(raw: dict, item: str, filename: str = "<string>") -> None:
     if not sep or not path:
         raise ConfigError(f"--set {item!r}: expected PATH=VALUE, e.g. loops.0.sampling.period=0.01")
     try:
-        value = yaml.safe_load(text) if text.strip() else ""
-    except yaml.YAMLError:
+        value = read_yaml(text, "--set")[1] if text.strip() else ""
+    except ConfigError:
         value = text
     keys = path.split(".")
     node: Any = raw
@@ -576,7 +731,7 @@ def apply_override(raw: dict, item: str, filename: str = "<string>") -> None:
         last = i == len(keys) - 1
         where = ".".join(keys[: i + 1])
         if isinstance(node, list):
-            if not key.isdigit() or int(key) >= len(node):
+            if not (key.isascii() and key.isdigit()) or int(key) >= len(node):
                 raise ConfigError(f"--set {path}: {where!r} is not an index of a list of {len(node)}")
             key = int(key)
         elif isinstance(node, dict):
@@ -609,6 +764,13 @@ _EXPECTED = {
     "list_type": "expected a list",
     "literal_error": "expected {expected}",
     "too_short": "expected at least {min_length} item(s)",
+    "too_long": "expected at most {max_length} item(s)",
+    "string_too_short": "expected a non-empty string",
+    "string_too_long": "expected at most {max_length} characters",
+    "string_pattern_mismatch": "expected a name without '/', backslashes or control characters",
+    "tuple_type": "expected a list",
+    "list_type": "expected a list",
+    "float_from_int": "expected a number",
 }
 
 
@@ -626,7 +788,9 @@ def _describe(error: ValidationError, filename: str, root: yaml.Node | None, raw
         parent, key = loc[:-1], str(loc[-1])
         known = _known_fields(parent, raw, model or Experiment)
         hint = difflib.get_close_matches(key, known, n=1)
-        expected = f"did you mean {hint[0]!r}?" if hint else f"expected one of: {', '.join(sorted(known))}"
+        shown = sorted(known)
+        listed = ", ".join(shown[:12]) + (f", ... ({len(shown)} keys)" if len(shown) > 12 else "")
+        expected = f"did you mean {hint[0]!r}?" if hint else (f"expected one of: {listed}" if shown else "no keys are allowed here")
         text = f"unknown key {key!r} ({expected})"
         field = ".".join(str(p) for p in parent) or "(top level)"
     elif kind == "missing":
@@ -639,6 +803,10 @@ def _describe(error: ValidationError, filename: str, root: yaml.Node | None, raw
     else:
         msg = msg.removeprefix("Value error, ")
         text = f"{msg}, got {_short(err.get('input'))}" if "input" in err and kind != "value_error" else msg
+        inner = re.match(r"^([A-Za-z_][\w]*(?:\.\w+)+): (.+)$", text) if kind == "value_error" else None
+        if inner:  # a model-level check naming the field it is about: locate that field
+            loc = loc + [int(p) if p.isdigit() else p for p in inner.group(1).split(".")]
+            field, text = ".".join(str(p) for p in loc), inner.group(2)
     dotted = ".".join(str(p) for p in loc)
     for item in overrides:
         path = item.partition("=")[0]

@@ -211,6 +211,7 @@ def run_experiment(
         build(experiment, pairs, None, check_only=True, network_from=recorded)  # every network error surfaces before `out` is touched
         out.parent.mkdir(parents=True, exist_ok=True)
         work = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
+        os.chmod(work, 0o777 & ~_umask())  # mkdtemp's 0700 would become the run directory's mode
         trace = None
         started = False
         try:
@@ -294,6 +295,12 @@ def simulate(scenario: Scenario, duration: float, progress: bool = True) -> None
             signal.signal(sig, handler)
         if bar is not None:
             bar.close()
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 RUN_FILES = {"trace.mcap", "report.json", "report.md", "outputs.png", "tracking_error.png", "sampling_time.png"}

@@ -21,6 +21,10 @@ experiment is skipped, so an interrupted sweep resumes where it stopped. Variant
 local process pool or on a Dask ``distributed`` cluster (whose workers must see ``OUT`` at
 the same path). At the end ``sweep.csv``, ``sweep.md`` (one row per variant and loop) and
 ``sweep.png`` are written, each replaced whole.
+
+SIGINT (Ctrl-C) and SIGTERM alike cancel the variants not started, stop the running ones
+between two grants (each directory a whole run saying ``interrupted``), await them and
+write the table: :attr:`SweepResult.interrupted`, exit code 130 from ``cosim sweep``.
 """
 
 from __future__ import annotations
@@ -170,8 +174,9 @@ def _describe(error: ValidationError, filename: str, root: yaml.Node | None) -> 
     return f"{filename}{f':{line}' if line else ''}: {field}: {text}"
 
 
-def load_sweep(path: str | Path) -> Sweep:
-    """Read and check a sweep file and every variant's experiment; raises ConfigError."""
+def load_sweep(path: str | Path, force: bool = False) -> Sweep:
+    """Read and check a sweep file and every variant's experiment; raises ConfigError.
+    ``force``: skip the resource budget (:mod:`cosim.budget`), as ``cosim run --force``."""
     from .experiment import load_experiment
 
     path = Path(path)
@@ -220,7 +225,7 @@ def load_sweep(path: str | Path) -> Sweep:
         name = _dir_name(i, width, pairs)
         overrides = fixed + items(swept)
         try:
-            experiment, _ = load_experiment(base, overrides)
+            experiment, _ = load_experiment(base, overrides, force=force)
         except ConfigError as e:
             msg = str(e).removeprefix("--set ")
             # the sweep file's line of the swept value the message is about
@@ -275,8 +280,28 @@ def _dir_name(index: int, width: int, pairs: list[str], limit: int = 100) -> str
 # ---------------------------------------------------------------- one variant (in a worker)
 
 
+def _umask() -> int:
+    try:  # Linux: read it, without the moment of setting it that os.umask needs (threads of a Dask worker)
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def _mkstemp(path: Path, suffix: str = "") -> tuple[int, str]:
+    """A temporary file beside ``path`` to be renamed over it, with the permissions a plain
+    ``open`` would give (mkstemp's are 0600: a shared sweep directory would hide its table)."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
+    os.fchmod(fd, 0o666 & ~_umask())
+    return fd, tmp
+
+
 def _write_json(path: Path, data: Any) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    fd, tmp = _mkstemp(path)
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as f:
             json.dump(data, f, indent=2)
@@ -308,12 +333,14 @@ def run_variant(task: dict[str, Any]) -> dict[str, Any]:
     from .experiment import load_experiment
     from .run import run_experiment
 
+    global _running
     out = Path(task["dir"])
     start = time.perf_counter()
     status, error = "failed", None
+    _running += 1
     try:
         _clear_variant_dir(out)
-        experiment, _ = load_experiment(task["base"], task["overrides"])
+        experiment, _ = load_experiment(task["base"], task["overrides"], force=task.get("force", False))
         report = run_experiment(experiment, out, source_text=Path(task["base"]).read_text(encoding="utf-8"),
                                 progress=False)
         status, error = report["status"], report["error"]
@@ -323,16 +350,46 @@ def run_variant(task: dict[str, Any]) -> dict[str, Any]:
         error = str(e)
     except Exception as e:  # an FMU or library bug: recorded, the sweep goes on
         error = f"{type(e).__name__}: {e}".splitlines()[0]
+    finally:
+        _running -= 1
     record = {**task["record"], "status": status, "error": error, "wall_time": round(time.perf_counter() - start, 3)}
     out.mkdir(parents=True, exist_ok=True)
     _write_json(out / VARIANT_FILE, record)
     return record
 
 
-def _ignore_sigint() -> None:
-    # an idle pool worker must not die of the terminal's Ctrl-C; a running one still stops
-    # its simulation cleanly (cosim.run.simulate installs its own handler while it runs)
+_running = 0  # variants running in this process (the orphan watch of a pool worker reads it)
+
+
+def _worker_init(parent: int) -> None:
+    """A local pool worker: out of the terminal's reach, under its parent's orders.
+
+    Its own process group: a terminal's Ctrl-C, or a SIGTERM to the sweep's group, reaches
+    only the parent, which stops the running variants by SIGINT and awaits them
+    (:func:`_run_local`). SIGINT is ignored but while ``cosim.run.simulate`` runs (which
+    installs its own handler: the simulation stops between two grants, the run is written
+    whole); SIGTERM keeps its default, by which the pool ends a broken pool's workers.
+    Should the parent die without ending the pool (SIGKILL), the worker stops its variant
+    the same way and exits: no orphans.
+    """
+    import threading
+
+    try:
+        os.setpgid(0, 0)
+    except OSError:
+        pass
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    threading.Thread(target=_watch_parent, args=(parent,), name="cosim-watch-parent", daemon=True).start()
+
+
+def _watch_parent(parent: int, every: float = 0.5) -> None:
+    while True:
+        time.sleep(every)
+        if os.getppid() == parent:
+            continue
+        if not _running:
+            os._exit(1)
+        os.kill(os.getpid(), signal.SIGINT)  # taken once the simulation runs; until then, again
 
 
 # ---------------------------------------------------------------- the whole sweep
@@ -350,7 +407,7 @@ def _done(out: Path, variant: Variant) -> dict[str, Any] | None:
 
 
 def run_sweep(path: str | Path, out: str | Path | None = None, workers: int | None = None, scheduler: str | None = None,
-              progress: bool = True) -> SweepResult:
+              progress: bool = True, force: bool = False) -> SweepResult:
     """Run every variant not already done, then write the table and the plot.
 
     ``scheduler``: the address of a Dask ``distributed`` scheduler (e.g.
@@ -360,14 +417,21 @@ def run_sweep(path: str | Path, out: str | Path | None = None, workers: int | No
         raise ConfigError(f"--workers {workers}: expected a number of processes >= 1")
     if workers is not None and scheduler is not None:
         raise ConfigError("--workers and --scheduler: give one (the cluster has its own workers)")
-    sweep = load_sweep(path)
+    sweep = load_sweep(path, force)
     out = Path(out) if out is not None else Path("sweeps") / sweep.name
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out}: exists and is not a directory")
     client = _connect(scheduler) if scheduler is not None else None  # before anything is written
     try:
-        return _sweep(sweep, out, workers, client, progress)
+        # SIGTERM (kill, a batch system, a container's stop) is Ctrl-C: the same clean stop
+        previous = signal.signal(signal.SIGTERM, signal.default_int_handler)
+    except ValueError:  # not the main thread: leave signals alone
+        previous = None
+    try:
+        return _sweep(sweep, out, workers, client, progress, force)
     finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
         if client is not None:
             client.close()
 
@@ -383,7 +447,7 @@ def _connect(address: str):
         raise CosimError(f"--scheduler {address}: cannot connect ({type(e).__name__}: {e})".splitlines()[0]) from None
 
 
-def _sweep(sweep: Sweep, out: Path, workers: int | None, client, progress: bool) -> SweepResult:
+def _sweep(sweep: Sweep, out: Path, workers: int | None, client, progress: bool, force: bool = False) -> SweepResult:
     out.mkdir(parents=True, exist_ok=True)
     out = out.resolve()
 
@@ -395,7 +459,8 @@ def _sweep(sweep: Sweep, out: Path, workers: int | None, client, progress: bool)
             records[v.index] = {**earlier, "skipped": True}
         else:
             record = {"index": v.index, "name": v.name, "swept": v.swept, "overrides": v.overrides, "experiment": v.experiment}
-            tasks.append({"base": str(sweep.base), "overrides": v.overrides, "dir": str(out / v.name), "record": record})
+            tasks.append({"base": str(sweep.base), "overrides": v.overrides, "dir": str(out / v.name), "record": record,
+                          "force": force})
 
     log = _Progress(len(sweep.variants), len(records), progress)
     interrupted = False
@@ -469,30 +534,51 @@ def _run_local(tasks, records, log, workers: int) -> bool:
     workers = min(workers, len(tasks))
     # spawn: a fresh interpreter per worker, whatever threads the parent has (tqdm, FMUs)
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                               initializer=_ignore_sigint)
+                               initializer=_worker_init, initargs=(os.getpid(),))
     queue = list(reversed(tasks))
     running: dict[Any, dict[str, Any]] = {}
 
     def collect(fut) -> None:
         _collect(running.pop(fut), fut, records, log)
 
+    # SIGINT and SIGTERM only note the stop, which the loop below acts on between two steps of
+    # its bookkeeping: a KeyboardInterrupt raised anywhere could lose a variant submitted or
+    # finished in that instant (it would run, or have run, while the table says "not run").
+    # A second one raises: stop waiting for the running variants.
+    stop: list[int] = []
+
+    def on_signal(signum, frame) -> None:
+        stop.append(signum)
+        if len(stop) > 1:
+            raise KeyboardInterrupt
+
+    previous = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            previous[sig] = signal.signal(sig, on_signal)
+        except ValueError:  # not the main thread: Ctrl-C stays a KeyboardInterrupt
+            pass
     try:
-        while queue or running:
-            # no more in the pool than it runs: the executor would start whatever it holds
-            while queue and len(running) < workers:
-                task = queue.pop()
-                running[pool.submit(run_variant, task)] = task
-            done, _ = wait(running, return_when=FIRST_COMPLETED)
-            for fut in done:
-                collect(fut)
-        pool.shutdown()
-        return False
-    except KeyboardInterrupt:
+        try:
+            while (queue or running) and not stop:
+                # no more in the pool than it runs: the executor would start whatever it holds
+                while queue and len(running) < workers and not stop:
+                    task = queue.pop()
+                    running[pool.submit(run_variant, task)] = task
+                done, _ = wait(running, timeout=0.2, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    collect(fut)
+        except KeyboardInterrupt:
+            stop.append(signal.SIGINT)
+        if not stop:
+            pool.shutdown()
+            return False
         log.write("cosim: interrupted; stopping the running variants, starting no more")
+        patient = True
         try:
             while running:
                 # again until they end: a worker still loading its FMUs ignores it (cosim.run.simulate takes
-                # SIGINT only while it runs), and a terminal's Ctrl-C does not reach a detached process
+                # SIGINT only while it runs); the workers are in their own process groups (_worker_init)
                 for proc in list(getattr(pool, "_processes", {}).values()):
                     try:
                         os.kill(proc.pid, signal.SIGINT)
@@ -502,9 +588,13 @@ def _run_local(tasks, records, log, workers: int) -> bool:
                 for fut in done:
                     collect(fut)
         except KeyboardInterrupt:  # a second Ctrl-C: stop waiting; each run still writes its directory whole
-            pass
-        pool.shutdown(wait=False, cancel_futures=True)
+            patient = False
+        # the idle workers exit at once; without a second Ctrl-C no worker outlives the sweep
+        pool.shutdown(wait=patient, cancel_futures=True)
         return True
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def _run_dask(tasks, records, log, client) -> bool:
@@ -563,10 +653,14 @@ def _cell(x: Any) -> str:
 
 
 def _atomic_text(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
-        f.write(text)
-    os.replace(tmp, path)
+    fd, tmp = _mkstemp(path)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 def write_outputs(result: SweepResult) -> list[Path]:
@@ -649,7 +743,7 @@ def plot_sweep(result: SweepResult, png: Path) -> bool:
         ax.legend(fontsize="small")
     ax.grid(True, alpha=0.3)
     fig.tight_layout()
-    fd, tmp = tempfile.mkstemp(dir=png.parent, prefix=".sweep.", suffix=".png")
+    fd, tmp = _mkstemp(png, suffix=".png")
     os.close(fd)
     try:
         fig.savefig(tmp, dpi=120)

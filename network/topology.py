@@ -56,14 +56,16 @@ class Topology:
         g = nx.DiGraph()
         for n in self.nodes:
             g.add_node(n, pos=self.positions[n])
-        for i, u in enumerate(self.nodes):
-            for j, v in enumerate(self.nodes):
-                if i != j and self.distance[i, j] <= self.tx_range:
-                    g.add_edge(u, v, distance=float(self.distance[i, j]))
+        # the links in row-major order of (i, j), as a double loop over the nodes would add them
+        off_diagonal = ~np.eye(len(self.nodes), dtype=bool)
+        nodes = self.nodes
+        ii, jj = np.nonzero((self.distance <= self.tx_range) & off_diagonal)
+        g.add_edges_from((nodes[i], nodes[j], {"distance": float(d)})
+                         for i, j, d in zip(ii.tolist(), jj.tolist(), self.distance[ii, jj].tolist()))
         self.graph = g
         # who hears whom (carrier sense and interference), as index sets
-        self.hears = [frozenset(j for j in range(len(self.nodes)) if j != i and self.distance[i, j] <= self.cs_range)
-                      for i in range(len(self.nodes))]
+        hears = (self.distance <= self.cs_range) & off_diagonal
+        self.hears = [frozenset(np.flatnonzero(row).tolist()) for row in hears]
 
     def links(self) -> list[tuple[str, str]]:
         return list(self.graph.edges)

@@ -68,3 +68,20 @@ def test_bad_overrides(override, expected):
 def test_missing_file(tmp_path):
     with pytest.raises(ConfigError, match="no such experiment file"):
         load_experiment(tmp_path / "nope.yaml")
+
+
+@pytest.mark.parametrize("old,new,expected", [
+    ("seed: 1\n", "seed: 1\nseed: 2\n", "exp.yaml:8: invalid YAML: duplicate key 'seed' (first at line 7)"),
+    ("name: single_hop_fixed", "name: ../out", "exp.yaml:5: name: expected a name without '/'"),
+    ("seed: 1", "seed: &a [*a]", "invalid YAML"),
+    ("seed: 1", "seed: 1" + "0" * 5000, "exp.yaml: invalid YAML: Exceeds the limit (4300 digits)"),
+    ("packet_size: 260", "packet_size: 70000", "network.packet_size: expected a number <= 65535"),
+])
+def test_unsafe_or_ambiguous_yaml_is_refused(old, new, expected):
+    assert old in SINGLE_HOP
+    assert expected in error_of(SINGLE_HOP.replace(old, new, 1))
+
+
+def test_error_messages_stay_one_line_and_indices_are_ascii():
+    assert "\n" not in error_of(SINGLE_HOP, ["seed='\n\n'"])
+    assert "is not an index" in error_of(SINGLE_HOP, ["loops.\u0663.sampling.period=1"])  # an Arabic-Indic 3

@@ -1,0 +1,13 @@
+# broken on purpose (syntax_two_documents): derived from experiments/one_loop_ideal.yaml
+name: one_loop_ideal
+duration: 20
+seed: 0
+---
+seed: 1
+reference: {kind: sine, period: 1.0, amplitude: 1.0}
+network: {kind: ideal}
+loops:
+  - name: joint
+    plant:      {fmu: robot_joint}
+    controller: {fmu: pi_controller}
+    sampling:   {policy: fixed, period: 0.0125}

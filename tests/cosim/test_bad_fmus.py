@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import re
 import stat
-import tempfile
 import uuid
 import zipfile
 from pathlib import Path
@@ -35,16 +34,6 @@ loops:
     sampling: {{policy: fixed, period: 0.01}}
     wave: {{enabled: false}}
 """
-
-
-@pytest.fixture
-def temp_root(tmp_path, monkeypatch):
-    """A private temp root: every ``cosim-fmu-*`` folder of the test lands (or not) here."""
-    root = tmp_path / "tmp"
-    root.mkdir()
-    monkeypatch.setattr(tempfile, "tempdir", str(root))
-    monkeypatch.setenv("TMPDIR", str(root))
-    return root
 
 
 def leftovers(root: Path) -> list[str]:

@@ -11,7 +11,6 @@ import re
 import signal
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -50,15 +49,6 @@ def experiment(kind=0, role="plant", fmi=2, isolate=False, duration=3, level="si
     text = EXPERIMENT.format(duration=duration, level=level, fmi=fmi, isolate=str(isolate).lower(),
                              plant=fault if role == "plant" else "{}", controller=fault if role == "controller" else "{}")
     return parse_experiment(text, "faults.yaml")[0], text
-
-
-@pytest.fixture
-def temp_root(tmp_path, monkeypatch):
-    root = tmp_path / "tmp"
-    root.mkdir()
-    monkeypatch.setattr(tempfile, "tempdir", str(root))
-    monkeypatch.setenv("TMPDIR", str(root))
-    return root
 
 
 def trace_of(path: Path) -> dict:

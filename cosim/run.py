@@ -211,7 +211,7 @@ def run_experiment(
         build(experiment, pairs, None, check_only=True, network_from=recorded)  # every network error surfaces before `out` is touched
         out.parent.mkdir(parents=True, exist_ok=True)
         work = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
-        os.chmod(work, 0o777 & ~_umask())  # mkdtemp's 0700 would become the run directory's mode
+        os.chmod(work, 0o777 & ~umask())  # mkdtemp's 0700 would become the run directory's mode
         trace = None
         started = False
         try:
@@ -297,8 +297,16 @@ def simulate(scenario: Scenario, duration: float, progress: bool = True) -> None
             bar.close()
 
 
-def _umask() -> int:
-    mask = os.umask(0)
+def umask() -> int:
+    """The process's umask, read without setting it where possible (os.umask has to set it:
+    a moment in which another thread, e.g. of a Dask worker, would create files unmasked)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
     os.umask(mask)
     return mask
 

@@ -280,23 +280,13 @@ def _dir_name(index: int, width: int, pairs: list[str], limit: int = 100) -> str
 # ---------------------------------------------------------------- one variant (in a worker)
 
 
-def _umask() -> int:
-    try:  # Linux: read it, without the moment of setting it that os.umask needs (threads of a Dask worker)
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("Umask:"):
-                return int(line.split()[1], 8)
-    except (OSError, ValueError, IndexError):
-        pass
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
-
-
 def _mkstemp(path: Path, suffix: str = "") -> tuple[int, str]:
     """A temporary file beside ``path`` to be renamed over it, with the permissions a plain
     ``open`` would give (mkstemp's are 0600: a shared sweep directory would hide its table)."""
+    from .run import umask
+
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
-    os.fchmod(fd, 0o666 & ~_umask())
+    os.fchmod(fd, 0o666 & ~umask())
     return fd, tmp
 
 

@@ -54,16 +54,19 @@ class LoopRecord:
         self.metrics_from = metrics_from
         self.series = DecimatedSeries(("t", "r", "y", "T"))
         self.t, self.r, self.y, self.T = self.series.columns
-        self.samples = 0           # instants recorded (kept in the series or not)
         self.abs_error_time = 0.0  # ∫|r − y| dt after metrics_from, e held over each step
         self.time = 0.0
 
     def add(self, t: float, r: float, y: float, T: float) -> None:
-        self.samples += 1
         self.series.add(t, r, y, T)
         if t >= self.metrics_from:
             self.abs_error_time += abs(r - y) * T
             self.time += T
+
+    @property
+    def samples(self) -> int:
+        """Instants recorded (kept in the series or not)."""
+        return self.series.offered
 
     @property
     def tracking_error(self) -> float:

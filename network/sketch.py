@@ -112,9 +112,7 @@ class DelaySketch:
         self._flush()
         zeros, counts, offset = other._binned()
         if counts.size:
-            self._grow(offset, offset + counts.size - 1)
-            start = offset - self._offset
-            self._counts[start:start + counts.size] += counts
+            self._counts, self._offset = _combined(self._counts, self._offset, counts, offset)
         self._zeros += zeros
         self.count += other.count
         self._sum = math.fsum((self._sum, other.sum))
@@ -128,30 +126,12 @@ class DelaySketch:
         pos = v[v > ZERO]
         return v.size - pos.size, np.ceil(np.log(pos) * self._inv_log_gamma).astype(np.int64)
 
-    def _grow(self, lo: int, hi: int) -> None:
-        """Make bins lo … hi part of the dense store."""
-        counts, offset = self._counts, self._offset
-        if not counts.size:
-            self._counts, self._offset = np.zeros(hi - lo + 1, dtype=np.int64), lo
-            return
-        new_lo, new_hi = min(lo, offset), max(hi, offset + counts.size - 1)
-        if new_lo < offset or new_hi > offset + counts.size - 1:
-            grown = np.zeros(new_hi - new_lo + 1, dtype=np.int64)
-            grown[offset - new_lo:offset - new_lo + counts.size] = counts
-            self._counts, self._offset = grown, new_lo
-
     def _flush(self) -> None:
         buf = self._buf
         if not buf:
             return
         v = np.frombuffer(buf, dtype=np.float64)
-        zeros, idx = self._bin(v)
-        self._zeros += zeros
-        if idx.size:
-            lo, hi = int(idx.min()), int(idx.max())
-            self._grow(lo, hi)
-            start = lo - self._offset
-            self._counts[start:start + hi - lo + 1] += np.bincount(idx - lo, minlength=hi - lo + 1)
+        self._zeros, self._counts, self._offset = self._binned()
         self._sum = math.fsum((self._sum, *buf))
         self._min, self._max = min(self._min, float(v.min())), max(self._max, float(v.max()))
         del v
@@ -164,15 +144,8 @@ class DelaySketch:
         zeros, idx = self._bin(np.frombuffer(self._buf, dtype=np.float64))
         counts, offset = self._counts, self._offset
         if idx.size:
-            lo, hi = int(idx.min()), int(idx.max())
-            if counts.size:
-                lo, hi = min(lo, offset), max(hi, offset + counts.size - 1)
-                merged = np.zeros(hi - lo + 1, dtype=np.int64)
-                merged[offset - lo:offset - lo + counts.size] = counts
-            else:
-                merged = np.zeros(hi - lo + 1, dtype=np.int64)
-            merged += np.bincount(idx - lo, minlength=hi - lo + 1)
-            counts, offset = merged, lo
+            lo = int(idx.min())
+            counts, offset = _combined(counts, offset, np.bincount(idx - lo), lo)
         return self._zeros + zeros, counts, offset
 
     def _order_statistic(self, k: int, zeros: int, counts: np.ndarray, offset: int) -> float:
@@ -181,3 +154,15 @@ class DelaySketch:
             return 0.0
         i = int(np.searchsorted(np.cumsum(counts), k - zeros, side="right"))
         return 2 * self._gamma ** (offset + i) / (self._gamma + 1)
+
+
+def _combined(a: np.ndarray, a_offset: int, b: np.ndarray, b_offset: int) -> tuple[np.ndarray, int]:
+    """Bin counts a (first bin a_offset) plus b (first bin b_offset), as a new dense store."""
+    if not a.size:
+        return b.astype(np.int64, copy=True), b_offset
+    lo = min(a_offset, b_offset)
+    hi = max(a_offset + a.size, b_offset + b.size)
+    out = np.zeros(hi - lo, dtype=np.int64)
+    out[a_offset - lo:a_offset - lo + a.size] += a
+    out[b_offset - lo:b_offset - lo + b.size] += b
+    return out, lo

@@ -103,10 +103,25 @@ def _utility(args: argparse.Namespace) -> int:
             raise CosimError(f"--periods {args.periods!r}: sampling times must be > 0")
     periods = periods or [0.002, 0.0087, 0.0125, 0.02, 0.05, 0.1]
     table = utility_table(experiment, periods)
+    # the network model's optimum for both capacity choices (packet networks only): printed
+    # unless --no-model; in --json only with --model, so the JSON's keys stay the loops
+    model = getattr(args, "model", None)
+    if model and experiment.network.kind != "packet":
+        raise CosimError(f"--model: the network model needs network.kind: packet, got {experiment.network.kind!r}")
+    model = experiment.network.kind == "packet" and (model if model is not None else not args.json)
+    us = utilities(experiment)
+    summaries = {}
+    if model:
+        from .delay_tuning import model_summary
+        from .optimization import network_model
+
+        summaries = {kind: model_summary(network_model(experiment, capacity=kind), us) for kind in ("nominal", "calibrated")}
     if args.json:
+        if summaries:
+            table["network_model"] = {"default": experiment.adaptation.capacity, **summaries}
         print(json.dumps(table, indent=2))
         return 0
-    for u in utilities(experiment):
+    for u in us:
         c = concavity(u)
         rows = table[u.name]
         print(f"{u.name}: U = RMS_continuous / RMS_discrete(T); concave in the rate for T in [{c.T_lo:.4g}, {c.T_hi:.4g}] s"
@@ -114,6 +129,28 @@ def _utility(args: argparse.Namespace) -> int:
         print(f"  {'T [s]':>8} {'rate [bit/s]':>13} {'U':>9} {'dU/dz':>11}")
         for r in rows:
             print(f"  {r['period']:8.4g} {r['rate']:13.6g} {r['utility']:9.6f} {r['derivative']:11.4e}")
+    if summaries:
+        first = summaries["nominal"]
+        print(f"network model: MAC {first['mac']}, {first['interference']} conflict graph, {len(first['links'])} links, "
+              f"{first['packet_bits']:g}-bit payload (adaptation.capacity: {experiment.adaptation.capacity})")
+        ms = lambda x: "-" if x is None else f"{1e3 * x:.3f}"
+        for kind, s in summaries.items():
+            groups: dict = {}  # links by (c_l, n_l): one line per distinct capacity
+            for l, cl in s["links"].items():
+                groups.setdefault((cl, s.get("contenders", {}).get(l)), []).append(l)
+            print(f"  {kind} capacity, c_l [Mbit/s]:")
+            for (cl, n), ls in groups.items():
+                who = "every link" if len(groups) == 1 else ", ".join(ls)
+                print(f"    {cl / 1e6:.4f}" + (f" (n = {n} stations)" if n is not None else "") + f": {who}")
+            print(f"    {'loop':<12} {'W^l T [ms]':>10} {'W T [ms]':>9} {'W delay [ms]':>12} {'Table I D [ms]':>14} {'T(D) [ms]':>9}")
+            t1 = s.get("table_I", {"D": {}, "T": {}})
+            for h in s["loops"]:
+                print(f"    {h:<12} {ms(s['Wl']['T'][h]):>10} {ms(s['W']['T'][h]):>9} {ms(s['W']['delay'][h]):>12} "
+                      f"{ms(t1['D'].get(h)):>14} {ms(t1['T'].get(h)):>9}")
+            w = s["W"]
+            print(f"    W: payload utilisation {w['utilisation']:.1%} of {s['phy_rate'] / 1e6:g} Mbit/s, "
+                  f"{w['utilisation_of_capacity']:.1%} of the largest c_l"
+                  + ("" if t1.get("converged", True) else "; Table I did not converge"))
     if args.plot:
         plot_utility(experiment, Path(args.plot), periods)
         print(f"plot: {args.plot}")
@@ -241,6 +278,9 @@ def parser() -> argparse.ArgumentParser:
     util.add_argument("--set", action="append", metavar="PATH=VALUE", help="override a field (repeatable)")
     util.add_argument("--json", action="store_true", help="print per loop the list of {period, rate, utility, derivative}")
     util.add_argument("--plot", metavar="PNG", default="utility.png", help="write the plot of U like the paper's Fig. 4 (default utility.png)")
+    util.add_argument("--model", action=argparse.BooleanOptionalAction, default=None,
+                      help="packet networks: the network model's optimum (W^l, W, Table I) for nominal and calibrated "
+                           "capacities (default: printed; in --json, under the key network_model, only with --model)")
     util.set_defaults(func=_utility)
 
     rep = sub.add_parser("report", help="finished runs side by side: the paper's tables and figures")

@@ -15,18 +15,25 @@ single hop but not in general (in the grid it is a fraction of a percent off in 
 :func:`solve_W_both` puts the centralized optimum of W (:func:`cosim.optimization.solve_W`)
 beside it. ``solve_inner`` is the W1 solve on the model by default; online it can be any
 callable D → T, e.g. one that runs the double-price inner loop in the co-simulation.
+
+:func:`model_summary` states which network a model describes (capacity kind,
+interference model, c_l per link) and the optimum each problem gives on it.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
 
+from network.conflict import contenders
+
 from .optimization import NetworkModel, Solution, solve_W, solve_W1, solve_Wl
 
-__all__ = ["delay_lower_bound", "TuningStep", "TuningResult", "adjust_delay_requirements", "solve_W_both"]
+__all__ = ["delay_lower_bound", "TuningStep", "TuningResult", "adjust_delay_requirements", "solve_W_both",
+           "model_summary"]
 
 
 def delay_lower_bound(model: NetworkModel, utilities) -> np.ndarray:
@@ -93,3 +100,57 @@ def solve_W_both(model: NetworkModel, utilities, **tuning) -> tuple[Solution, Tu
     tuned = adjust_delay_requirements(model, utilities, **tuning)
     starts = [tuned.solution] if tuned.solution is not None and tuned.solution.feasible else []
     return solve_W(model, utilities, starts=starts), tuned
+
+
+def _num(x) -> float | None:
+    """A float for JSON: None for inf / nan (strict JSON has neither)."""
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def model_summary(model: NetworkModel, utilities, table_one: bool = True, **tuning) -> dict:
+    """Which network ``model`` describes and the optimum each problem gives on it (JSON-ready).
+
+    Keys: ``capacity`` (``nominal`` | ``calibrated``), ``interference`` (``protocol`` |
+    ``bidirectional``), ``mac``, ``phy_rate`` and ``packet_bits``; ``links`` {"u->v": c_l
+    [bit/s]} and, calibrated to DCF, ``contenders`` {"u->v": n_l} (the stations of S(n_l));
+    per loop {name: value}: ``Wl`` T [s] (W^l, the lower bound D^l); ``W`` T and ``delay``
+    (its modelled Σφ, the larger of the loop's two flows; = T where (21) is tight), from
+    :func:`solve_W_both`; ``table_I`` D and T(D) with ``converged`` and ``iterations``
+    (``table_one=False``: W alone, no Table I — the grid's Table I takes ~80 W1 solves).
+    Utilisation of W's optimum: ``utilisation`` Σ_f z_{h(f)} / phy_rate (the paper's
+    Table II definition) and ``utilisation_of_capacity`` Σ_f z_{h(f)} / c (c = max c_l; on
+    the single hop the share of the model's channel: 0.5 at W's optimum with φ = L/σ).
+    ``tuning``: keyword arguments of :func:`adjust_delay_requirements`.
+    """
+    utilities = list(utilities)
+    name = lambda l: f"{l[0]}->{l[1]}"
+    per_loop = lambda x: {h: _num(v) for h, v in zip(model.loops, x)}
+    wl = solve_Wl(model, utilities)
+    if table_one:
+        tuning.setdefault("lower", wl.T.copy())  # D^l is W^l's T: solved once
+        w, tuned = solve_W_both(model, utilities, **tuning)
+    else:
+        w, tuned = solve_W(model, utilities), None
+    # a loop's delay: the slower of its two flows
+    delay = [max(w.delays[f] for f in np.nonzero(model.flow_loop == h)[0]) for h in range(len(model.loops))]
+    out = {
+        "capacity": model.capacity_kind,
+        "interference": model.interference,
+        "mac": model.mac,
+        "phy_rate": _num(model.phy_rate),
+        "packet_bits": _num(model.packet_bits),
+        "links": {name(l): _num(c) for l, c in zip(model.links, model.capacity)},
+    }
+    if model.mac == "dcf" and model.capacity_kind == "calibrated":
+        n = contenders(model.conflict)
+        out["contenders"] = {name(l): n[l] for l in model.links}
+    out["loops"] = list(model.loops)
+    out["Wl"] = {"T": per_loop(wl.T), "feasible": bool(wl.feasible)}
+    out["W"] = {"T": per_loop(w.T), "delay": per_loop(delay), "feasible": bool(w.feasible),
+                "utilisation": _num(w.utilisation(model)),
+                "utilisation_of_capacity": _num(w.z[model.flow_loop].sum() / model.c)}
+    if tuned is not None:
+        out["table_I"] = {"D": per_loop(tuned.D), "T": per_loop(tuned.T), "converged": bool(tuned.converged),
+                          "iterations": int(tuned.iterations)}
+    return out

@@ -286,7 +286,11 @@ class DCFOptions(Strict):
 
 
 class MaxWeightOptions(Strict):
-    weights: Literal["backlog", "price"] = "backlog"
+    """``weights``: what the slot schedule maximises — the links' backlogs, their congestion
+    prices ν_l (eq. 31), or ``auto``: the prices when a loop adapts its sampling (the full
+    scheme), the backlogs otherwise."""
+
+    weights: Literal["auto", "backlog", "price"] = "auto"
     retry_limit: Annotated[int, Field(ge=0, le=255)] = 7
 
 
@@ -344,28 +348,51 @@ class Adaptation(Strict):
     Every ``update_period`` seconds each link updates its congestion price ν_l and margin
     σ_l, each flow source its delay price μ_f, each loop its rate z_h = U_h'^{-1}(κ_h);
     ``beta`` and ``gamma`` are the dimensionless price step sizes, scaled per link and
-    flow by :func:`cosim.double_price.step_sizes`. Every ``outer_period`` seconds the delay
+    flow by their own size (:class:`cosim.cross_layer.RelativeStep`: a price moves by at most
+    e^±beta, e^±gamma per update); links measure over the last ``window`` s. The delay
     requirements take one step of Table I (initial step ``adjustment`` s, tolerance
-    ``epsilon`` s). ``delay_model``: the link delay φ(σ) the margins use — ``analytic``
-    (L/σ) or ``profiled`` (fitted online from measured delays and margins).
-    ``neighbour_prices``: each hop stamps into the headers the highest congestion price of
-    its conflict neighbourhood instead of its own ν_l (``auto``: over DCF, where the MAC does
-    not share the capacity by the prices and hidden terminals jam links that price alone
-    cannot protect; max-weight schedules on ν_l itself). ``delay_statistic``: the end-to-end
+    ``epsilon`` s) once a loop's inner loop has settled: at least ``outer_period`` s after
+    the last step, its mean T_h over the last ``settle_window`` s within ±``settle_band`` of
+    the window before. ``delay_model``: the link delay φ(σ) the margins use — ``profiled``
+    (fitted online from measured delays and margins, as the paper does) or ``analytic``
+    (L/σ, the model's).
+    ``neighbour_prices``: each hop stamps into the headers the sum of the prices of its
+    conflict neighbourhood (clique prices: every link keeps the price of the channel around
+    it; the flows that jam a link, hidden terminals included, pay for it) instead of its own
+    price (``off``); ``auto`` = ``on`` (both MACs share a channel; max-weight still
+    schedules on each link's own ν_l). ``delay_statistic``: the end-to-end
     delay d_f each destination measures and echoes for μ_f — a quantile (default 0.95: the
     paper's "delay should not exceed one sampling time" for 95 % of the packets) or ``mean``
     (eq. 21 literally; at DCF's knee half the samples then miss their instant).
+    ``capacity``: the link capacities of the network model (W^l, W1, W, Table I and every
+    starting value) — ``nominal`` (the paper's: the PHY rate, time-shared) or
+    ``calibrated`` to the MAC that runs (DCF: Bianchi's saturation throughput of the
+    link's contenders; max-weight: the payload of one slot). ``start``: where the prices
+    start — ``model`` (the model's price scales ν0, μ0) or ``cold`` (consistent with the
+    initial sampling periods: κ_h = U_h'(z_h(0)), μ = 0); ``start_scale`` multiplies the
+    start prices. Either way Table I starts at the model's W^l bound D^l.
     """
 
     update_period: PositiveFloat = 0.2
-    beta: PositiveFloat = 0.02
-    gamma: PositiveFloat = 0.005  # μ slower than ν: the two integrators of the cascade do not cycle
-    outer_period: PositiveFloat = 2.0  # 10 inner updates per Table I step: enough for its sign test
+    beta: PositiveFloat = 0.3   # a link's price moves by at most e^±β per update
+    gamma: PositiveFloat = 0.05  # μ slower than ν: the two integrators of the cascade do not cycle
+    window: Annotated[float, Field(ge=1.0)] = 1.0  # s the links' estimators average over
+    outer_period: PositiveFloat = 2.0  # at least this long between Table I steps ...
+    settle_window: PositiveFloat = 2.0  # ... and only once T_h's mean over this long
+    settle_band: PositiveFloat = 0.02   # moved less than this fraction from the window before
     adjustment: PositiveFloat = 0.002
     epsilon: PositiveFloat = 0.0005
-    delay_model: Literal["analytic", "profiled"] = "analytic"
+    delay_model: Literal["analytic", "profiled"] = "profiled"
     neighbour_prices: Literal["auto", "on", "off"] = "auto"
     delay_statistic: Union[Literal["mean"], Annotated[float, Field(gt=0, lt=1)]] = 0.95
+    capacity: Literal["nominal", "calibrated"] = "calibrated"
+    start: Literal["model", "cold"] = "model"
+    start_scale: PositiveFloat = 1.0
+
+    @field_validator("neighbour_prices", mode="before")
+    @classmethod
+    def _yaml_on_off(cls, v: Any) -> Any:
+        return {True: "on", False: "off"}.get(v, v) if isinstance(v, bool) else v  # YAML 1.1 reads on/off as booleans
 
 
 class Experiment(Strict):

@@ -12,6 +12,8 @@ reason, or still in the network.
 from __future__ import annotations
 
 import heapq
+import math
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -28,13 +30,15 @@ PacketHook = Callable[[str, float, str, int, float, str, str], None]
 class Packet:
     """One sample on the wire: the value (a plant output, a control, or a wave) and its header."""
 
-    __slots__ = ("flow", "seq", "sent", "value", "period", "echo_price", "echo_delay")
+    __slots__ = ("flow", "seq", "sent", "value", "period", "deadline", "echo_price", "echo_violation", "echo_time")
 
     def __init__(self, flow: "Flow", seq: int, sent: float, value: float, period: float = 0.0) -> None:
         self.flow, self.seq, self.sent, self.value, self.period = flow, seq, sent, value, period
         # header fields the sender's node echoes about the reverse flow (cross-layer algorithm)
+        self.deadline = flow.requirement  # the flow's delay requirement D_f, stamped by its source
         self.echo_price: float | None = None
-        self.echo_delay: float | None = None
+        self.echo_violation: float | None = None
+        self.echo_time: float | None = None  # when the echoed violation was measured
 
 
 @dataclass(eq=False)
@@ -56,9 +60,17 @@ class Flow:
     reverse: "Flow | None" = field(default=None, repr=False)  # the loop's flow in the other direction
     mu: float = 0.0                     # delay price μ_f, set by the source, stamped in headers
     price_at_dst: float | None = None   # path price Σν_l read from the last packet at the destination
-    delay_at_dst: float | None = None   # mean end-to-end delay measured at the destination (EWMA)
-    price_echoed: float | None = None   # the same two, as the source learned them from the
-    delay_echoed: float | None = None   # reverse flow's headers
+    first_at_dst: float = 0.0           # the part of it its first hop stamped
+    requirement: float = math.inf       # delay requirement D_f, set by the source (cross-layer algorithm)
+    delay_at_dst: float | None = None   # end-to-end delay statistic d_f measured at the destination
+    violation_at_dst: float | None = None  # how far it is from D_f (see measure_delays)
+    violation_time: float = -1.0        # when both were last measured
+    seq_at_dst: int = -1                # highest sequence number received (gaps: lost packets)
+    price_echoed: float | None = None   # the path price beyond the first hop, and the violation with
+    violation_echoed: float | None = None  # its time stamp, as the source learned them from the
+    violation_echo_time: float = -1.0   # reverse flow's headers
+    recent_delays: deque = field(default_factory=deque, repr=False)  # (arrival, delay, late) at the destination
+    deadline_at_dst: float = math.inf   # D_f read from the newest packet's header
 
     @property
     def lost(self) -> int:
@@ -198,15 +210,48 @@ class PacketFederate(NetworkFederate):
         now = self.rti.now
         return (t, 0) if t > now[0] else now
 
-    DELAY_EWMA = 0.1  # weight of a new delay sample in the destination's running mean
-    delay_quantile: float | None = None  # echo this quantile of the delay instead of its mean
+    delay_quantile: float | None = None  # the destinations measure this quantile of the delay instead of its mean
+
+    def measure_delays(self, now: float, window: float) -> None:
+        """Each destination's view of its flow over the last ``window`` s, stamped ``now``.
+
+        d_f: the ``delay_quantile`` of the delays of the packets that arrived in the window
+        (a lost packet — a gap in the sequence numbers — counts as a delay beyond any
+        bound), or their mean. The violation echoed to the source for its delay price: the
+        delay constraint as a chance constraint P(d > D_f) ≤ 1 − q, measured as the fraction
+        of packets later than the D_f their headers carry (lost ones count), over 1 − q —
+        graded near the knee of a MAC, where d_f itself jumps from below D_f to seconds;
+        with the mean, d_f / D_f (eq. 21).
+        """
+        q = self.delay_quantile
+        for flow in self.flows:
+            recent = flow.recent_delays
+            while recent and recent[0][0] <= now - window:
+                recent.popleft()
+            if not recent:
+                continue
+            d = [x for _, x, _ in recent]
+            if q is None:
+                finite = [x for x in d if x != math.inf]
+                if not finite:
+                    continue
+                flow.delay_at_dst = sum(finite) / len(finite)
+                flow.violation_at_dst = flow.delay_at_dst / flow.deadline_at_dst
+            else:
+                d.sort()
+                flow.delay_at_dst = d[min(len(d) - 1, int(math.ceil(q * len(d))) - 1)]  # the empirical q-quantile
+                flow.violation_at_dst = flow.delay_at_dst / flow.deadline_at_dst
+            flow.violation_time = now
 
     def receive(self, packet: Packet, time: Time) -> None:
         flow = packet.flow
         flow.sent += 1
         reverse = flow.reverse
-        if reverse is not None:  # this node is the reverse flow's destination: echo what it saw
-            packet.echo_price, packet.echo_delay = reverse.price_at_dst, reverse.delay_at_dst
+        if reverse is not None and reverse.price_at_dst is not None:
+            # this node is the reverse flow's destination: echo what it saw (the path price
+            # beyond the first hop, which the source knows itself, and the stamped delay)
+            packet.echo_price = reverse.price_at_dst - reverse.first_at_dst
+            packet.echo_violation, packet.echo_time = reverse.violation_at_dst, reverse.violation_time
         self.network.send(flow.net_flow, self.packet_size, packet, now=time[0], seq=packet.seq, mu=flow.mu)
 
     def time_advance_grant(self, time: Time) -> None:
@@ -222,19 +267,19 @@ class PacketFederate(NetworkFederate):
     def _delivered(self, net_packet, now: float) -> None:
         packet = net_packet.payload
         flow = packet.flow
-        flow.price_at_dst = net_packet.price
+        flow.price_at_dst, flow.first_at_dst = net_packet.price, net_packet.first_price
         delay = now - packet.sent
-        q = self.delay_quantile
-        if flow.delay_at_dst is None:
-            flow.delay_at_dst = delay
-        elif q is None:
-            flow.delay_at_dst += self.DELAY_EWMA * (delay - flow.delay_at_dst)
-        else:  # stochastic-approximation quantile: P(delay > estimate) → 1 − q
-            flow.delay_at_dst += self.DELAY_EWMA * flow.delay_at_dst * ((delay > flow.delay_at_dst) - (1.0 - q))
-        if flow.reverse is not None and packet.echo_price is not None:
-            flow.reverse.price_echoed = packet.echo_price
-        if flow.reverse is not None and packet.echo_delay is not None:
-            flow.reverse.delay_echoed = packet.echo_delay
+        missing = packet.seq - flow.seq_at_dst - 1
+        if missing > 0:  # a gap in the sequence numbers: lost packets, delays beyond any bound
+            flow.recent_delays.extend([(now, math.inf, True)] * min(missing, 1000))
+        flow.recent_delays.append((now, delay, delay > packet.deadline))
+        flow.deadline_at_dst = packet.deadline
+        if packet.seq > flow.seq_at_dst:
+            flow.seq_at_dst = packet.seq
+        reverse = flow.reverse
+        if reverse is not None and packet.echo_price is not None:
+            reverse.price_echoed = packet.echo_price
+            reverse.violation_echoed, reverse.violation_echo_time = packet.echo_violation, packet.echo_time
         grant = self._grant
         if now != grant[0]:  # run ahead: the grant this event would have had
             grant = (now, 0)

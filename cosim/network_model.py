@@ -7,6 +7,25 @@ schedule and keeps the VLCM (virtual link capacity margin) σ_l, with link delay
 Λ is written with time shares α_I over the maximal independent sets I of the conflict
 graph (:mod:`network.conflict`). The problems on this model and their solvers are in
 :mod:`cosim.optimization`.
+
+Which network the model describes (:func:`network_model`, :func:`link_capacities`): the
+conflict graph follows the MAC that runs — DCF: ``bidirectional`` (DATA u→v and ACK v→u,
+both ends transmit); max-weight: ``protocol`` (DATA only, as the MAC's own schedule) —
+and the link capacities c_l are, by ``adaptation.capacity``,
+
+* ``nominal``: c_l = the PHY rate (``network.capacity``), time-shared: the paper's model;
+* ``calibrated`` to the MAC: DCF: c_l = S(n_l), Bianchi's saturation payload throughput
+  (:func:`network.analysis.dcf_capacity`, the experiment's ``network.dcf`` options) of
+  n_l stations, n_l = the distinct transmitters among l and its conflict-graph neighbours.
+  That treats l's neighbourhood as one collision domain of saturated stations all hearing
+  each other: on the single hop that is Bianchi's own setting (n = 6: c_l = 1.043 Mbit/s
+  of 260-byte payload; six links time-sharing it carry what DCF carries saturated); in
+  multi-hop networks an approximation (hidden terminals collide more than it counts, and
+  neighbours of l that do not hear each other contend less).
+  Max-weight: c_l = 8·packet_size / slot, the slot being one DATA frame
+  (:func:`network.analysis.slot_capacity`: 2080 bit / 1.344 ms = 1.548 Mbit/s).
+
+Neither counts channel loss (``network.loss``) or retries: a lossy channel carries less.
 """
 
 from __future__ import annotations
@@ -14,15 +33,21 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 from scipy.optimize import nnls
 
-from network.conflict import CapacityRegion, conflict_graph
+from network.analysis import dcf_capacity, slot_capacity
+from network.conflict import INTERFERENCE_MODELS, CapacityRegion, conflict_graph, contenders, link_order
 from network.maxweight_sets import MaxWeightScheduler
 
-__all__ = ["QueueDelay", "ProfiledDelay", "NetworkModel", "build_model", "network_model"]
+__all__ = ["CAPACITY_KINDS", "QueueDelay", "ProfiledDelay", "NetworkModel", "build_model", "network_model",
+           "link_capacities"]
+
+CAPACITY_KINDS = ("nominal", "calibrated")
+# the conflict graph of the MAC that runs: DCF's frames are DATA+ACK exchanges, max-weight's slots carry DATA only
+MAC_INTERFERENCE = {"dcf": "bidirectional", "maxweight": "protocol"}
 
 
 # ---------------------------------------------------------------------------- link delay models
@@ -113,6 +138,12 @@ class NetworkModel:
     independent sets, or are None when there are too many (the solvers then generate
     them with ``scheduler``). Derived: ``R`` (L × F, l ∈ L(f)), ``A`` (L × H, number of
     flows of h on l: link loads y = A z, loop prices κ = Aᵀ ν).
+
+    Which network: ``capacity`` holds c_l per link [bit/s] (unequal when calibrated),
+    ``capacity_kind`` says ``nominal`` or ``calibrated``, ``interference`` the conflict
+    graph's model (``protocol`` or ``bidirectional``), ``mac`` the MAC it was calibrated
+    to (None: none given) and ``phy_rate`` the channel's data rate (default: c), the
+    denominator of the paper's utilisation.
     """
 
     loops: list[str]
@@ -127,10 +158,16 @@ class NetworkModel:
     sets: list[frozenset] | None
     phi: list
     scheduler: MaxWeightScheduler | None = None
+    capacity_kind: str = "nominal"
+    interference: str = "protocol"
+    mac: str | None = None
+    phy_rate: float | None = None
 
     def __post_init__(self) -> None:
         self.flow_loop = np.asarray(self.flow_loop, dtype=int)
         self.capacity = np.asarray(self.capacity, dtype=float)
+        if self.phy_rate is None:
+            self.phy_rate = self.c
         self.R = np.zeros((len(self.links), len(self.flows)))
         for f, ls in enumerate(self.flow_links):
             self.R[ls, f] = 1.0
@@ -182,16 +219,25 @@ class NetworkModel:
         return np.array([self.capacity[i] if l in chosen else 0.0 for i, l in enumerate(self.links)]), chosen
 
 
-def build_model(topology, loops: Sequence[tuple[str, str, str]], capacity: float, packet_bits: float,
-                routes: dict | None = None, delay=None, max_vertices: int = 5000, exact_limit: int = 60) -> NetworkModel:
+def build_model(topology, loops: Sequence[tuple[str, str, str]], capacity, packet_bits: float,
+                routes: dict | None = None, delay=None, max_vertices: int = 5000, exact_limit: int = 60, *,
+                interference: str = "protocol", capacity_kind: str = "nominal", mac: str | None = None,
+                phy_rate: float | None = None) -> NetworkModel:
     """The model of ``loops`` = [(name, plant node, controller node)] on a ``Topology``.
 
     Flows and routes as :mod:`cosim.packet_network` builds them (shortest paths unless
     ``routes[<loop>/<sensor|control>]`` gives the nodes); only links some flow uses enter
-    the conflict graph (interference range = ``topology.cs_range``), as Λ restricted to
-    them is all the problem sees. ``delay``: a callable link → delay model (default
-    ``QueueDelay(packet_bits)``). Λ's vertices are listed if there are ≤ ``max_vertices``.
+    the conflict graph (``interference`` model, range ``topology.cs_range``), as Λ
+    restricted to them is all the problem sees. ``capacity``: c_l [bit/s] — one number for
+    every link, a mapping link → c_l, a sequence in link order (the order links are first
+    used, loop by loop, sensor flow then control flow), or a callable (links, conflict
+    graph) → one of these (capacities that depend on the graph, :func:`link_capacities`).
+    ``capacity_kind``, ``mac`` and ``phy_rate`` are recorded on the model. ``delay``: a
+    callable link → delay model (default ``QueueDelay(packet_bits)``). Λ's vertices are
+    listed if there are ≤ ``max_vertices``.
     """
+    if capacity_kind not in CAPACITY_KINDS:
+        raise ValueError(f"capacity_kind must be one of {', '.join(CAPACITY_KINDS)}, got {capacity_kind!r}")
     routes = routes or {}
     names, flows, flow_loop, flow_links, links = [], [], [], [], []
     index: dict[tuple, int] = {}
@@ -208,23 +254,70 @@ def build_model(topology, loops: Sequence[tuple[str, str, str]], capacity: float
             flows.append(f"{name}/{kind}")
             flow_loop.append(h)
             flow_links.append(ls)
-    conflict = conflict_graph(links, topology.positions, topology.cs_range)
+    conflict = conflict_graph(links, topology.positions, topology.cs_range, model=interference)
+    if callable(capacity):
+        capacity = capacity(list(links), conflict)
+    if isinstance(capacity, Mapping):
+        cap = np.array([float(capacity[l]) for l in links])
+    else:  # a number, or one per link in link order
+        cap = np.broadcast_to(np.asarray(capacity, dtype=float), (len(links),)).copy()
+    if not np.all(np.isfinite(cap) & (cap > 0)):
+        raise ValueError(f"link capacities must be finite and > 0, got {cap.tolist()}")
     try:
-        region = CapacityRegion(conflict, capacity, limit=max_vertices)
+        region = CapacityRegion(conflict, cap, limit=max_vertices)
         vertices, sets = region.vertices, region.sets
     except ValueError:
         vertices = sets = None
     phi = [delay(l) if delay else QueueDelay(float(packet_bits)) for l in links]
-    return NetworkModel(names, flows, flow_loop, flow_links, links, np.full(len(links), float(capacity)), float(packet_bits),
-                        conflict, vertices, sets, phi, MaxWeightScheduler(conflict, exact_limit))
+    return NetworkModel(names, flows, flow_loop, flow_links, links, cap, float(packet_bits), conflict, vertices, sets, phi,
+                        MaxWeightScheduler(conflict, exact_limit), capacity_kind, interference, mac,
+                        None if phy_rate is None else float(phy_rate))
 
 
-def network_model(experiment, delay=None, **kw) -> NetworkModel:
-    """The model of a packet-network experiment (an ``Experiment`` or ``load_experiment``'s tuple)."""
+def link_capacities(spec, conflict, kind: str = "calibrated") -> np.ndarray:
+    """c_l [bit/s] per link of ``conflict`` (link order) for a ``PacketNetwork`` spec (module docstring).
+
+    ``nominal``: the PHY rate ``spec.capacity``. ``calibrated``, mac ``dcf``:
+    S(n_l) = :func:`network.analysis.dcf_capacity` with n_l = :func:`network.conflict.contenders`
+    (pass the bidirectional graph) and the spec's ``dcf`` options; mac ``maxweight``: one
+    payload per DATA-frame slot, :func:`network.analysis.slot_capacity`.
+    """
+    if kind not in CAPACITY_KINDS:
+        raise ValueError(f"capacity must be one of {', '.join(CAPACITY_KINDS)}, got {kind!r}")
+    links = link_order(conflict)
+    if kind == "nominal":
+        return np.full(len(links), float(spec.capacity))
+    if spec.mac == "maxweight":
+        return np.full(len(links), slot_capacity(spec.packet_size, spec.capacity))
+    if spec.mac != "dcf":
+        raise ValueError(f"no calibrated capacity for mac {spec.mac!r}")
+    d, n = spec.dcf, contenders(conflict)
+    memo: dict[int, float] = {}  # S(n) depends on n alone: one Brent solve per distinct n
+    for k in set(n.values()):
+        memo[k] = dcf_capacity(k, spec.packet_size, cw_min=d.cw_min, cw_max=d.cw_max, retry_limit=d.short_retry_limit,
+                               data_rate=spec.capacity, basic_rate=d.basic_rate, rts_threshold=d.rts_threshold)
+    return np.array([memo[n[l]] for l in links])
+
+
+def network_model(experiment, delay=None, capacity: str | None = None, **kw) -> NetworkModel:
+    """The model of a packet-network experiment (an ``Experiment`` or ``load_experiment``'s tuple).
+
+    It describes the MAC that runs (``network.mac``): its conflict graph
+    (``MAC_INTERFERENCE``: DCF bidirectional, max-weight protocol; ``interference=`` in
+    ``kw`` overrides it) and, by ``capacity`` (None: ``experiment.adaptation.capacity``),
+    ``nominal`` or ``calibrated`` link capacities (:func:`link_capacities`) on that same graph.
+    """
     from .packet_network import build_topology, loop_nodes
 
     if isinstance(experiment, tuple):
         experiment = experiment[0]
     spec = experiment.network
+    kind = experiment.adaptation.capacity if capacity is None else capacity
+    if kind not in CAPACITY_KINDS:
+        raise ValueError(f"capacity must be one of {', '.join(CAPACITY_KINDS)}, got {kind!r}")
+    kw.setdefault("interference", MAC_INTERFERENCE[spec.mac])
+    if kw["interference"] not in INTERFERENCE_MODELS:
+        raise ValueError(f"interference must be one of {', '.join(INTERFERENCE_MODELS)}, got {kw['interference']!r}")
     loops = [(lp.name, p, c) for lp, (p, c) in zip(experiment.loops, loop_nodes(experiment))]
-    return build_model(build_topology(spec), loops, spec.capacity, 8 * spec.packet_size, spec.routes, delay, **kw)
+    return build_model(build_topology(spec), loops, lambda links, g: link_capacities(spec, g, kind), 8 * spec.packet_size,
+                       spec.routes, delay, capacity_kind=kind, mac=spec.mac, phy_rate=spec.capacity, **kw)

@@ -25,10 +25,12 @@ values are lower bounds of the least time share the margins need, margins scaled
 (25) give upper bounds), which also gives a strictly feasible start. With more than
 ``_WORK`` columns, an LP phase (tangents of U and Σφ, greedy pricing) picks the few
 columns the NLP works on, and exact pricing on the NLP's KKT prices completes them.
-Scaling: rates are fractions of the channel capacity c, times are in units of the
-packet time τ = L/c, and the utility is divided by a price scale p0 = c·U'(z_ref) so
-that gradients are O(1). Prices in :class:`Solution` are in physical units: ν_l in
-utility per bit/s, μ_f in utility per second, ρ per unit of time share.
+Link capacities c_l may differ (a model calibrated to the MAC, :mod:`cosim.network_model`):
+they enter only through Λ's columns r^I (r^I_l = c_l, l ∈ I). Scaling: rates are fractions
+of c = max_l c_l (``model.c``), times are in units of the packet time τ = L/c, and the
+utility is divided by a price scale p0 = c·U'(z_ref) so that gradients are O(1). Prices
+in :class:`Solution` are in physical units: ν_l in utility per bit/s, μ_f in utility per
+second, ρ per unit of time share.
 Dual prices come from the KKT stationarity at the solution (non-negative least squares
 over the active constraints), so ``kkt_residual`` certifies the optimum.
 """
@@ -73,8 +75,9 @@ class Solution:
     message: str = ""
 
     def utilisation(self, model: NetworkModel) -> float:
-        """Payload load over capacity, Σ_f z_{h(f)} / c (the paper's Table II utilisation)."""
-        return float(self.z[model.flow_loop].sum() / model.c)
+        """Payload load over the PHY rate, Σ_f z_{h(f)} / ``model.phy_rate`` (the paper's
+        Table II utilisation, paper/NOTES; = Σ_f z / c on a nominal model)."""
+        return float(self.z[model.flow_loop].sum() / model.phy_rate)
 
 
 def total_utility(utilities, z) -> float:
@@ -130,6 +133,10 @@ class _NLP:
         self.K = self.C.shape[1]
         self.n = self.H + self.nS + self.K
         self.Df = None if D is None else D[model.flow_loop]
+        # φ_l = a_l L_l/σ + b_l for every link (the queue models): one vectorised evaluation
+        q = [p for p in model.phi if type(p).phi is QueueDelay.phi and type(p).dphi is QueueDelay.dphi]
+        self._aL = np.array([p.a * p.L for p in q], dtype=float) if len(q) == len(model.phi) else None
+        self._b = np.array([p.b for p in q], dtype=float) if self._aL is not None else None
         x_lo = z_min / self.c
         if mode == "W1":
             need = np.array([max(p.inv(d) for p, d in [(model.phi[l], self.Df[f]) for f in np.nonzero(model.R[l])[0]])
@@ -154,6 +161,8 @@ class _NLP:
 
     def _phi(self, s):  # link delays φ_l(σ_l) in seconds and dφ/ds (per unit of scaled s)
         sig = s * self.c
+        if self._aL is not None:
+            return self._aL / sig + self._b, -self._aL / sig ** 2 * self.c
         return (np.array([p.phi(x) for p, x in zip(self.m.phi, sig)], dtype=float),
                 np.array([p.dphi(x) for p, x in zip(self.m.phi, sig)], dtype=float) * self.c)
 

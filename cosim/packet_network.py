@@ -51,14 +51,18 @@ def loss_factory(spec: PacketNetwork, seed: int, stream: int):
     return make
 
 
-def mac_options(spec: PacketNetwork) -> dict[str, Any]:
+def mac_options(spec: PacketNetwork, adaptive: bool = False) -> dict[str, Any]:
+    """The MAC's options; ``adaptive``: some loop adapts its sampling (the full scheme)."""
     if spec.mac == "dcf":
         d = spec.dcf
         return {"cw_min": d.cw_min, "cw_max": d.cw_max, "short_retry_limit": d.short_retry_limit,
                 "long_retry_limit": d.long_retry_limit, "rts_threshold": d.rts_threshold,
                 "data_rate": spec.capacity, "basic_rate": d.basic_rate, "immediate_access": d.immediate_access}
     m = spec.maxweight
-    return {"weights": m.weights, "retry_limit": m.retry_limit, "packet_size": spec.packet_size, "data_rate": spec.capacity}
+    weights = m.weights
+    if weights == "auto":  # the full scheme schedules on the prices (eq. 31)
+        weights = "price" if adaptive else "backlog"
+    return {"weights": weights, "retry_limit": m.retry_limit, "packet_size": spec.packet_size, "data_rate": spec.capacity}
 
 
 def build_network(experiment: Experiment, stream: int) -> Network:
@@ -67,7 +71,8 @@ def build_network(experiment: Experiment, stream: int) -> Network:
     topology = build_topology(spec)
     check_nodes(experiment, topology)
     rng = np.random.default_rng(np.random.SeedSequence(experiment.seed, spawn_key=(stream, 0)))
-    return Network(topology, spec.mac, mac_options(spec), spec.queue_limit, loss_factory(spec, experiment.seed, stream), rng)
+    adaptive = any(lp.sampling.policy == "adaptive" for lp in experiment.loops)
+    return Network(topology, spec.mac, mac_options(spec, adaptive), spec.queue_limit, loss_factory(spec, experiment.seed, stream), rng)
 
 
 def loop_nodes(experiment: Experiment) -> list[tuple[str, str]]:

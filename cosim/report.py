@@ -143,6 +143,15 @@ def report_markdown(report: dict[str, Any]) -> str:
         for name, lp in adaptation["loops"].items():
             lines.append(f"| {name} | {_fmt(lp['sampling_time'])} | {_fmt(lp['delay_requirement'])} | {_fmt(lp['rate'], '.4g')} | "
                          f"{_fmt(lp['kappa'], '.3g')} | {_fmt(lp['settle_time'], '.1f')} |")
+        model = adaptation.get("model")
+        if model:  # which network the start values came from, and the optimum it gives
+            caps = sorted(set(model["links"].values()))
+            cap = f"{caps[0] / 1e6:.4g}" + (f"-{caps[-1] / 1e6:.4g}" if len(caps) > 1 else "")
+            lines += ["", f"Started {adaptation.get('start', 'model')} (× {adaptation.get('start_scale', 1):g}) from the "
+                      f"network model with {model['capacity']} capacities c_l = {cap} Mbit/s ({model['interference']} "
+                      f"conflict graph, MAC {model['mac']}); its optimum: W^l T = "
+                      + ", ".join(_fmt(x) for x in model["Wl"]["T"].values()) + " s; W T = "
+                      + ", ".join(_fmt(x) for x in model["W"]["T"].values()) + " s."]
     lines += ["", "![outputs](outputs.png)", "", "![tracking error](tracking_error.png)", "", "![sampling time](sampling_time.png)", ""]
     return "\n".join(lines)
 

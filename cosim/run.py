@@ -161,25 +161,27 @@ def build(experiment: Experiment, pairs: list[tuple[FMUModel, FMUModel]], trace:
 
 
 def build_cross_layer(experiment: Experiment, network, adaptive, trace) -> CrossLayerFederate:
-    """The online algorithm for the adaptive loops: utilities, and D_h from Table I's start."""
+    """The online algorithm for the adaptive loops: utilities, and D_h from Table I's start
+    (the W^l bound D^l on the model of the network that runs, ``adaptation.capacity``)."""
     from .delay_tuning import delay_lower_bound
     from .optimization import network_model
     from .utility import utilities
 
     utility = utilities(experiment)
+    model = network_model(experiment)
     lower = None
     states = []
     for i, policy, sensor, control in adaptive:
         spec = experiment.loops[i].sampling
         if spec.delay_requirement == "optimal":
             if lower is None:
-                lower = delay_lower_bound(network_model(experiment), utility)
+                lower = delay_lower_bound(model, utility)
             D, tune = float(lower[i]), True
         else:
             D, tune = float(spec.delay_requirement), False
         states.append(LoopState(i, experiment.loops[i].name, utility[i], policy, sensor, control, D, tune,
                                 experiment.adaptation.adjustment))
-    return CrossLayerFederate(experiment, network, states, utility, trace)
+    return CrossLayerFederate(experiment, network, states, utility, trace, model=model)
 
 
 def run_experiment(

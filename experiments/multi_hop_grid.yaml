@@ -31,8 +31,8 @@ trace:
   level: signals
 adaptation:
   update_period: 0.2   # s between price updates
-  beta: 0.02           # congestion-price step (dimensionless, scaled per link)
-  gamma: 0.005         # delay-price step (dimensionless, scaled per flow), slower than beta
+  beta: 0.3            # congestion-price step: at most a factor e^±beta per update
+  gamma: 0.05          # delay-price step, slower than beta
   outer_period: 2.0    # s between Table I steps
   adjustment: 0.002    # s, Table I's initial step a_h
   epsilon: 0.0005      # s, Table I's tolerance

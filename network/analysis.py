@@ -7,6 +7,9 @@
   wireless LAN: analysis and enhancement", IEEE INFOCOM 2002): the backoff chain then has
   one stage per allowed attempt and restarts at stage 0 after the last.
 * :func:`single_station_throughput` — one saturated station alone (no collisions).
+* :func:`dcf_capacity`, :func:`slot_capacity` — the payload bit/s one link of a collision
+  domain can count on under DCF (Bianchi, with the MAC's own options) and under the
+  slotted max-weight MAC (one packet per slot): the calibrated capacities of the network model.
 * :func:`md1_wait`, :func:`mg1_wait` — Pollaczek–Khinchine mean waiting time in queue.
 
 The frame durations are built from the same constants as :mod:`network.dcf`
@@ -20,7 +23,7 @@ import math
 from scipy.optimize import brentq
 
 from .phy80211 import (ACK_BYTES, BASIC_RATE, CTS_BYTES, CW_MAX, CW_MIN, DATA_RATE, MAC_HEADER_BYTES, PLCP_HEADER_BITS,
-                       PLCP_RATE, PREAMBLE_BITS, RTS_BYTES, SIFS, SLOT, Timing)
+                       PLCP_RATE, PREAMBLE_BITS, RTS_BYTES, SHORT_RETRY_LIMIT, SIFS, SLOT, Timing)
 
 
 def _airtimes(timing: Timing | int, data_rate: float, basic_rate: float) -> tuple[int, float, float, float, float]:
@@ -135,6 +138,27 @@ def single_station_throughput(timing: Timing | int, cw_min: int = CW_MIN, *, dat
     difs = sifs + 2 * slot
     cycle = difs + cw_min / 2 * slot + data + delay + sifs + ack + delay
     return 8 * payload / cycle
+
+
+def dcf_capacity(n: int, payload_bytes: int, *, cw_min: int = CW_MIN, cw_max: int = CW_MAX,
+                 retry_limit: int | None = SHORT_RETRY_LIMIT, data_rate: float = DATA_RATE, basic_rate: float = BASIC_RATE,
+                 rts_threshold: int | None = None) -> float:
+    """Bianchi's saturation payload throughput S(n) [bit/s] of ``n`` stations sharing one channel.
+
+    The options are :class:`~network.dcf.DCF`'s: basic access unless the MAC frame
+    (MAC header + payload) exceeds ``rts_threshold`` (then RTS/CTS, as the MAC decides per
+    frame); ``retry_limit`` is the short retry limit (collisions hit the DATA frame, or the
+    RTS). Time-shared by the n stations' links, S(n) is what the domain carries in total.
+    """
+    access = "rts" if rts_threshold is not None and MAC_HEADER_BYTES + payload_bytes > rts_threshold else "basic"
+    return bianchi(n, payload_bytes, cw_min=cw_min, cw_max=cw_max, retry_limit=retry_limit, data_rate=data_rate,
+                   basic_rate=basic_rate, access=access)["throughput_bps"]
+
+
+def slot_capacity(payload_bytes: int, data_rate: float = DATA_RATE) -> float:
+    """One payload per slot of :class:`~network.maxweight.MaxWeight`: 8·payload / DATA airtime
+    [bit/s], the slot being one data frame (PLCP + MAC header + payload), no ACK, no backoff."""
+    return 8 * payload_bytes / Timing(payload_bytes, data_rate).data
 
 
 def md1_wait(rho: float, service: float) -> float:

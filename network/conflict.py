@@ -1,7 +1,8 @@
 """Conflict graph, independent sets and the feasible capacity region of a wireless network.
 
-Wang et al., Sec. IV-C1. Under the protocol interference model two links *conflict*
-when they cannot both transmit in the same slot. The *conflict graph* G_c has one
+Wang et al., Sec. IV-C1. Under an interference model (the protocol model of DATA frames,
+or its bidirectional form for DATA+ACK exchanges, :func:`conflict_graph`) two links
+*conflict* when they cannot both transmit in the same slot. The *conflict graph* G_c has one
 vertex per directed link and an edge between every conflicting pair. A set of links I
 that may be active together is an *independent set* of G_c (no two of its links
 adjacent). With link capacities c_l, activating I gives the rate vector
@@ -34,7 +35,9 @@ import numpy as np
 from scipy.optimize import linprog
 
 __all__ = [
+    "INTERFERENCE_MODELS",
     "conflict_graph",
+    "contenders",
     "link_order",
     "independent_sets",
     "CapacityRegion",
@@ -51,21 +54,32 @@ DEFAULT_LIMIT = 100_000
 _HIGHS = {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10}
 
 
-def conflict_graph(links: Sequence[Link], pos: Mapping[Hashable, Sequence[float]], interference_range: float) -> nx.Graph:
-    """The conflict graph of directed ``links`` under the protocol interference model.
+INTERFERENCE_MODELS = ("protocol", "bidirectional")
 
-    Links l1 = (u1, v1) and l2 = (u2, v2), l1 ≠ l2, conflict iff
 
-    * they share a node, {u1, v1} ∩ {u2, v2} ≠ ∅ (a radio is half duplex and hears one
-      frame at a time), or
-    * ‖pos[v1] − pos[u2]‖ ≤ R or ‖pos[v2] − pos[u1]‖ ≤ R, R = ``interference_range``
-      (a receiver within R of the other transmitter is jammed).
+def conflict_graph(links: Sequence[Link], pos: Mapping[Hashable, Sequence[float]], interference_range: float,
+                   model: str = "protocol") -> nx.Graph:
+    """The conflict graph of directed ``links`` under an interference model.
 
-    Vertices are the link tuples in the given order with attribute ``index`` (0, 1, …).
-    Distances are computed as in :class:`network.topology.Topology` (√Σ(Δx²)), so the two
-    agree on ties exactly at R.
+    Links l1 = (u1, v1) and l2 = (u2, v2), l1 ≠ l2, with R = ``interference_range``:
+
+    * ``model="protocol"`` (DATA frames only: a slotted MAC without ACKs, as
+      :mod:`network.maxweight`) — they conflict iff they share a node,
+      {u1, v1} ∩ {u2, v2} ≠ ∅ (a radio is half duplex and hears one frame at a time), or
+      ‖pos[v1] − pos[u2]‖ ≤ R or ‖pos[v2] − pos[u1]‖ ≤ R (a receiver within R of the other
+      transmitter is jammed);
+    * ``model="bidirectional"`` (DATA u→v and ACK v→u: both ends of an 802.11 link
+      transmit, and carrier sense makes transmitters within R defer to each other) — they
+      conflict iff they share a node or min_{a∈{u1,v1}, b∈{u2,v2}} ‖pos[a] − pos[b]‖ ≤ R.
+
+    Every protocol conflict is a bidirectional one. Vertices are the link tuples in the
+    given order with attribute ``index`` (0, 1, …); the graph attribute ``interference``
+    names the model. Distances are computed as in :class:`network.topology.Topology`
+    (√Σ(Δx²)), so the two agree on ties exactly at R.
     """
     links = [tuple(l) for l in links]
+    if model not in INTERFERENCE_MODELS:
+        raise ValueError(f"interference model must be one of {', '.join(INTERFERENCE_MODELS)}, got {model!r}")
     if not (interference_range >= 0 and math.isfinite(interference_range)):
         raise ValueError(f"interference_range must be finite and ≥ 0, got {interference_range!r}")
     seen: set = set()
@@ -81,7 +95,7 @@ def conflict_graph(links: Sequence[Link], pos: Mapping[Hashable, Sequence[float]
             if n not in pos:
                 raise ValueError(f"node {n!r} of link {l!r} has no position")
 
-    g = nx.Graph()
+    g = nx.Graph(interference=model)
     g.add_nodes_from((l, {"index": i}) for i, l in enumerate(links))
     if len(links) < 2:
         return g
@@ -90,14 +104,25 @@ def conflict_graph(links: Sequence[Link], pos: Mapping[Hashable, Sequence[float]
     v = np.array([ids[b] for _, b in links])
     tx = np.array([pos[a] for a, _ in links], dtype=float).reshape(-1, 2)
     rx = np.array([pos[b] for _, b in links], dtype=float).reshape(-1, 2)
-    # d[i, j] = distance from the receiver of link i to the transmitter of link j
-    d = np.sqrt(((rx[:, None, :] - tx[None, :, :]) ** 2).sum(-1))
-    jam = d <= interference_range
+
+    def within(a, b):  # [i, j]: endpoint a of link i within R of endpoint b of link j
+        return np.sqrt(((a[:, None, :] - b[None, :, :]) ** 2).sum(-1)) <= interference_range
+
+    jam = within(rx, tx)  # the receiver of link i hears the transmitter of link j
+    if model == "bidirectional":  # the ACK makes the receiver a transmitter too: all four pairs
+        jam = jam | within(tx, tx) | within(rx, rx)
     share = ((u[:, None] == u[None, :]) | (u[:, None] == v[None, :])
              | (v[:, None] == u[None, :]) | (v[:, None] == v[None, :]))
     c = np.triu(jam | jam.T | share, k=1)
     g.add_edges_from((links[i], links[j]) for i, j in zip(*np.nonzero(c)))
     return g
+
+
+def contenders(conflict: nx.Graph) -> dict:
+    """n_l: the distinct transmitting nodes (the u of each (u, v)) among l and its
+    neighbours in ``conflict`` — the stations a link contends with if its neighbourhood
+    were one collision domain (all saturated, all hearing each other)."""
+    return {l: len({l[0], *(m[0] for m in conflict[l])}) for l in link_order(conflict)}
 
 
 def link_order(conflict: nx.Graph) -> list:
@@ -147,7 +172,8 @@ class CapacityRegion:
 
     ``links`` are in link order, ``sets`` the maximal independent sets (order of
     :func:`independent_sets`), ``vertices[k, l] = r^{sets[k]}_l`` (shape K × L) and
-    ``capacity[l] = c_l``. ``capacity`` is one c for every link or a mapping link → c_l ≥ 0.
+    ``capacity[l] = c_l``. ``capacity`` is one c for every link, a mapping link → c_l ≥ 0,
+    or a sequence of c_l in link order (unequal capacities: a calibrated network model).
 
     The LPs work in the normalised variables x_l = r_l / c_l, where each r^I is the 0/1
     incidence vector 1_I, which keeps HiGHS well conditioned for any rate unit. All three
@@ -160,7 +186,7 @@ class CapacityRegion:
     the same as β = α / θ serving r.
     """
 
-    def __init__(self, conflict: nx.Graph, capacity: float | Mapping[Hashable, float], limit: int = DEFAULT_LIMIT):
+    def __init__(self, conflict: nx.Graph, capacity: float | Mapping[Hashable, float] | Sequence[float], limit: int = DEFAULT_LIMIT):
         self.links = link_order(conflict)
         self.index = {l: i for i, l in enumerate(self.links)}
         if isinstance(capacity, Mapping):
@@ -168,8 +194,12 @@ class CapacityRegion:
             if missing:
                 raise ValueError(f"no capacity for link(s) {missing[:5]}")
             cap = np.array([float(capacity[l]) for l in self.links])
-        else:
+        elif np.ndim(capacity) == 0:
             cap = np.full(len(self.links), float(capacity))
+        else:
+            cap = np.asarray(capacity, dtype=float).reshape(-1)
+            if cap.size != len(self.links):
+                raise ValueError(f"{cap.size} capacities for {len(self.links)} links")
         if not np.all(np.isfinite(cap) & (cap >= 0)):
             raise ValueError(f"capacities must be finite and ≥ 0, got {cap.tolist()}")
         self.capacity = cap
@@ -237,7 +267,7 @@ class CapacityRegion:
         return {s: float(b) for s, b in zip(self.sets, beta) if b > 0}
 
 
-def capacity_region(conflict: nx.Graph, capacity: float | Mapping[Hashable, float], limit: int = DEFAULT_LIMIT) -> CapacityRegion:
+def capacity_region(conflict: nx.Graph, capacity: float | Mapping[Hashable, float] | Sequence[float], limit: int = DEFAULT_LIMIT) -> CapacityRegion:
     """Λ of ``conflict`` with capacities ``capacity`` (see :class:`CapacityRegion`)."""
     return CapacityRegion(conflict, capacity, limit)
 

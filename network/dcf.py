@@ -164,6 +164,8 @@ class DCF:
     all frames), :meth:`airtime_fraction`.
     """
 
+    per_node_fifo = True  # one interface queue per node: a packet's service starts when its node is free
+
     def __init__(self, network, *, cw_min: int = CW_MIN, cw_max: int = CW_MAX,
                  short_retry_limit: int = SHORT_RETRY_LIMIT, long_retry_limit: int = LONG_RETRY_LIMIT,
                  rts_threshold: int | None = None, data_rate: float = DATA_RATE, basic_rate: float = BASIC_RATE,

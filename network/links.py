@@ -22,7 +22,7 @@ DROP_REASONS = (QUEUE_FULL, RETRY_LIMIT, CHANNEL_LOSS, NO_ROUTE)
 class Packet:
     """A network packet: ``size`` payload bytes of ``flow``, carrying an opaque ``payload``."""
 
-    __slots__ = ("flow", "seq", "size", "created", "payload", "hop", "enqueued", "retries", "price", "mu")
+    __slots__ = ("flow", "seq", "size", "created", "payload", "hop", "enqueued", "retries", "price", "first_price", "mu")
 
     def __init__(self, flow: "Flow", seq: int, size: int, created: float, payload: Any = None, mu: float = 0.0) -> None:
         self.flow, self.seq, self.size, self.created, self.payload = flow, seq, size, created, payload
@@ -32,6 +32,7 @@ class Packet:
         # header fields of the cross-layer algorithm: the sum of the congestion prices ν_l
         # of the links crossed so far, and the flow's delay price μ_f stamped by its source
         self.price = 0.0
+        self.first_price = 0.0  # the part of ``price`` the first hop stamped
         self.mu = mu
 
 
@@ -185,12 +186,16 @@ class Link:
         self.stats = Stats()     # per hop: sent = enqueued packets, delivered = hops completed
         self.busy_time = 0.0     # airtime of this link's transmissions (data frames and retries)
         self.attempts = 0        # transmission attempts
-        self.price = 0.0         # congestion price ν_l (set by the cross-layer algorithm)
+        self.price = 0.0         # the price it stamps into headers (set by the cross-layer algorithm)
+        self.nu = 0.0            # its congestion price ν_l, what a max-weight schedule weighs (eq. 31)
         # what the interface queue measures for the cross-layer algorithm
         self.occupancy = 0       # packets queued or in service on this link
         self.backlogged_time = 0.0  # ∫ [occupancy > 0] dt
         self._backlogged_since = 0.0
         self.mu_seen: dict[int, float] = {}  # newest delay price μ_f seen in headers, per flow
+        # MAC service times (head of line → ACK, or → drop), what a node measures its capacity from
+        self.served = 0           # packets that left service (delivered or dropped)
+        self.service_time = 0.0   # their total service time
 
     def occupy(self, now: float) -> None:
         if self.occupancy == 0:

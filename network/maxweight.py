@@ -4,7 +4,7 @@ Each slot activates a maximum-weight independent set of the conflict graph: the 
 may transmit together without interfering (protocol model, :mod:`network.conflict`). The
 weight of a link with a packet to send is its backlog (packets queued, the classic
 Tassiulas–Ephremides max-weight rule, throughput-optimal over the capacity region Λ) or
-its congestion price ν_l (``weights: price``; set by the cross-layer algorithm), which
+its congestion price ν_l (``weights: price``; ``link.nu``, set by the cross-layer algorithm), which
 makes the schedule the maximiser ĉ* = argmax_{ĉ∈Λ} Σ ν_l ĉ_l of eq. 31.
 
 Slots are synchronised across the network while any link is backlogged; an idle network
@@ -62,7 +62,7 @@ class MaxWeight:
         if self.weights == "backlog":
             return backlog
         # backlog breaks ties (and lets traffic through while all prices are still zero)
-        return [l.price + 1e-9 * b if b else 0 for l, b in zip(self.links, backlog)]
+        return [l.nu + 1e-9 * b if b else 0 for l, b in zip(self.links, backlog)]
 
     def _start_slot(self) -> None:
         w = self._weights()

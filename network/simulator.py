@@ -54,6 +54,10 @@ class Network:
             self.links_from[link.src].append(link)
         self.flows: list[Flow] = []
         self.mac = make_mac(mac, self, **(mac_options or {}))
+        # a packet's MAC service starts when it reaches the head of its server's FIFO: the
+        # node's (DCF: one interface queue per node, as ns-2) or the link's (max-weight)
+        self._per_node = getattr(self.mac, "per_node_fifo", False)
+        self._free_since: dict = {}  # server → when its last packet left service
 
     # ------------------------------------------------------------------ flows
 
@@ -100,7 +104,6 @@ class Network:
         link.stats.sent += 1
         packet.enqueued = now
         packet.retries = 0
-        packet.price += link.price  # the header accumulates ν_l along the route
         link.mu_seen[packet.flow.index] = packet.mu
         if not link.queue.push(packet, now):
             self._drop(link, packet, QUEUE_FULL)
@@ -119,6 +122,12 @@ class Network:
         """The MAC delivered ``packet`` (already popped from ``link.queue``) to ``link.dst``."""
         now = self.sim.now
         link.stats.deliver(now - packet.enqueued)
+        self._served(link, packet, now)
+        # the header accumulates ν_l along the route, stamped as the frame goes through (a
+        # price stamped at enqueue would be as old as the packet's queueing delay)
+        packet.price += link.price
+        if packet.hop == 0:
+            packet.first_price = link.price
         link.release(now)
         if self.on_event is not None:
             self.on_event("receive", now, packet, link, "")
@@ -133,8 +142,20 @@ class Network:
 
     def hop_dropped(self, link: Link, packet: Packet, reason: str) -> None:
         """The MAC gave up on ``packet`` (already popped from ``link.queue``)."""
+        self._served(link, packet, self.sim.now)
         link.release(self.sim.now)
         self._drop(link, packet, reason)
+
+    def _served(self, link: Link, packet: Packet, now: float) -> None:
+        """Account the MAC service time of ``packet``: from when it reached the head of its
+        server's FIFO (it arrived, or the packet before it left) to now."""
+        server = link.src if self._per_node else link
+        start = self._free_since.get(server, 0.0)
+        if packet.enqueued > start:
+            start = packet.enqueued
+        self._free_since[server] = now
+        link.served += 1
+        link.service_time += now - start
 
     def _drop(self, link: Link | None, packet: Packet, reason: str) -> None:
         if link is not None:

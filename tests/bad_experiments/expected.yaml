@@ -228,3 +228,12 @@ unknown_key_perod.yaml:
 unknown_key_top_level.yaml:
   error: '(top level): unknown key ''durration'' (did you mean ''duration''?)'
   line: 3
+range_adaptation_start_unknown.yaml:
+  error: "adaptation.start: expected 'model' or 'cold', got 'warm'"
+  line: 42
+range_start_scale_zero.yaml:
+  error: 'adaptation.start_scale: expected a number > 0.0, got 0'
+  line: 42
+range_start_scale_negative.yaml:
+  error: 'adaptation.start_scale: expected a number > 0.0, got -4'
+  line: 42

@@ -59,14 +59,19 @@ class LogU:
 MIXED = [ExpU(1e5), ExpU(2e5, 1.0), ExpU(1e5, 2.0)]
 
 
+# the closed forms below are the paper's nominal model: every link at the PHY rate C
+# (the default adaptation.capacity is calibrated: tests/cosim/test_network_model.py)
+NOMINAL = ["adaptation.capacity=nominal"]
+
+
 @pytest.fixture(scope="module")
 def single():
-    return network_model(load_experiment(ROOT / "experiments" / "single_hop.yaml"))
+    return network_model(load_experiment(ROOT / "experiments" / "single_hop.yaml", NOMINAL))
 
 
 @pytest.fixture(scope="module")
 def grid():
-    return network_model(load_experiment(ROOT / "experiments" / "multi_hop_grid.yaml"))
+    return network_model(load_experiment(ROOT / "experiments" / "multi_hop_grid.yaml", NOMINAL))
 
 
 @pytest.fixture(scope="module")

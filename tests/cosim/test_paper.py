@@ -49,18 +49,23 @@ def test_a_delay_requirement_of_005_lets_the_delay_exceed_the_sampling_time_seve
 
 
 def test_a_delay_requirement_of_00085_lowers_the_sampling_rate_and_noise_rejection_suffers():
+    """The paper's mechanism: below what the network can give (here an aligned burst of six
+    packets takes ~12 ms), the delay price pushes T far out, the load far down, and every
+    loop tracks worse (paper: T = 0.2013 s, 3 % load, error 0.0428)."""
     optimal, tight = run("single_hop_optimal", SINGLE), run("single_hop_d0085", SINGLE)
-    assert final_T(tight).mean() > 1.08 * final_T(optimal).mean()  # 1.28 after the full 180 s
-    assert tight["network"]["utilization"] < 0.98 * optimal["network"]["utilization"]  # 0.86 after 180 s
-    err = metric(tight, "tracking_error")
-    assert err[1] > 1.5 * err[0] and err[2] > 1.5 * err[0]  # loops 2-3 are disturbed, loop 1 is not
+    assert final_T(tight).mean() > 5 * final_T(optimal).mean()
+    assert tight["network"]["utilization"] < 0.3 * optimal["network"]["utilization"]
+    assert np.all(metric(tight, "tracking_error") > 1.5 * metric(optimal, "tracking_error"))
 
 
 def test_with_ten_percent_loss_the_plants_still_track():
     lossy, clean = run("single_hop_loss10", SINGLE), run("single_hop_optimal", SINGLE)
     assert lossy["network"]["links"] and all(l["attempts"] > l["delivered"] for l in lossy["network"]["links"])
-    assert metric(lossy, "tracking_error").mean() < 1.3 * metric(clean, "tracking_error").mean()
-    assert np.all(metric(lossy, "tracking_error") < 0.05)  # 5 % of the unit reference
+    # the retransmissions delay the packets: the prices back the rates off (T 16 vs 13 ms) ...
+    assert final_T(lossy).mean() > 1.05 * final_T(clean).mean()
+    # ... and the plants still track, within twice the clean run's error and 5 % of the unit reference
+    assert metric(lossy, "tracking_error").mean() < 2 * metric(clean, "tracking_error").mean()
+    assert np.all(metric(lossy, "tracking_error") < 0.05)
 
 
 @pytest.mark.parametrize("duration", [90])

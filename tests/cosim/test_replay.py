@@ -78,7 +78,10 @@ def test_interrupted_run_trace_is_readable_and_replays_to_its_report(tmp_path):
     path.write_text(exp)
     proc = subprocess.Popen(COSIM + ["run", str(path), "--out", str(tmp_path / "run"), "-q"], cwd=tmp_path,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(2)
+    deadline = time.monotonic() + 60  # until the simulation runs (its trace is being written), then 1 s more
+    while not list(tmp_path.glob(".run.partial-*/trace.mcap")) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    time.sleep(1)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and "Traceback" not in err

@@ -14,8 +14,9 @@ import pytest
 from hypothesis import given, settings, strategies as st
 from scipy.optimize import linprog
 
-from network.conflict import (CapacityRegion, capacity_region, conflict_graph, in_capacity_region,
+from network.conflict import (CapacityRegion, capacity_region, conflict_graph, contenders, in_capacity_region,
                               independent_sets, max_scaling, schedule_fractions)
+from network.topology import grid as grid_positions
 from network.maxweight_sets import MaxWeightScheduler, greedy_weight_independent_set, max_weight_independent_set
 
 # ---------------------------------------------------------------- helpers (the truths)
@@ -34,6 +35,12 @@ def brute_conflicts(links, pos, r):
         if share or jam:
             out.add(frozenset((a, b)))
     return out
+
+
+def brute_bidirectional(links, pos, r):
+    """O(L²) bidirectional model: a shared node, or any endpoint of one within r of any of the other."""
+    return {frozenset((a, b)) for a, b in itertools.combinations(links, 2)
+            if set(a) & set(b) or min(math.dist(pos[x], pos[y]) for x in a for y in b) <= r}
 
 
 def random_graph(n, p, rng):
@@ -140,6 +147,99 @@ def test_conflict_graph_matches_brute_force_on_random_layouts():
         g = conflict_graph(links, pos, r)
         assert list(g) == links
         assert pairs(g) == brute_conflicts(links, pos, r), trial
+
+
+# ---------------------------------------------------------------- bidirectional (DATA + ACK)
+
+
+def test_bidirectional_line_of_four_by_hand():
+    # The protocol model's two free pairs at 250 m (test_line_of_four_by_hand) conflict once
+    # the ACK is on the air:
+    #   A→B, D→C: the receivers B and C are 200 m apart: B's ACK to A jams C's reception of D
+    #   B→A, C→D: the transmitters B and C are 200 m apart: C's DATA jams B's reception of A's ACK
+    everything = {frozenset(p) for p in itertools.combinations(LINKS4, 2)}
+    protocol = conflict_graph(LINKS4, LINE4, 250)
+    bidirectional = conflict_graph(LINKS4, LINE4, 250, model="bidirectional")
+    assert frozenset({("A", "B"), ("D", "C")}) not in pairs(protocol)
+    assert frozenset({("B", "A"), ("C", "D")}) not in pairs(protocol)
+    assert pairs(bidirectional) == everything
+    assert protocol.graph["interference"] == "protocol" and bidirectional.graph["interference"] == "bidirectional"
+    assert conflict_graph(LINKS4, LINE4, 250, "protocol").edges == protocol.edges  # the default is the protocol model
+    assert independent_sets(bidirectional) == [frozenset({l}) for l in LINKS4]  # one link at a time
+    # below the 200 m spacing only shared nodes conflict, in both models: {A,B}-links with {C,D}-links are free
+    shared = {frozenset(p) for p in itertools.combinations(LINKS4, 2) if set(p[0]) & set(p[1])}
+    assert pairs(conflict_graph(LINKS4, LINE4, 199.999, "bidirectional")) == shared
+    assert pairs(conflict_graph(LINKS4, LINE4, 200, "bidirectional")) == everything  # ≤: exactly at R
+
+
+def test_bidirectional_pairs_in_the_plane_by_hand():
+    # l1 = a→b and l2 = c→d, R = 250; which pair of endpoints is close decides
+    R = 250.0
+    cases = {  # (positions of a, b, c, d): (protocol conflict, bidirectional conflict)
+        "rx1-tx2 close": (((0, 0), (200, 0), (420, 0), (620, 0)), (True, True)),      # b–c = 220
+        "rx1-rx2 close": (((0, 0), (200, 0), (620, 0), (420, 0)), (False, True)),     # b–d = 220, b–c = 420
+        "tx1-tx2 close": (((200, 0), (0, 0), (420, 0), (620, 0)), (False, True)),     # a–c = 220, b–c = 420
+        "tx1-rx2 close": (((200, 0), (0, 0), (620, 0), (420, 0)), (True, True)),      # a–d = 220
+        "side by side": (((0, 0), (200, 0), (0, 240), (200, 240)), (False, True)),    # a–c = b–d = 240, b–c = a–d = 312
+        "diagonal only": (((0, 0), (200, 0), (380, 180), (580, 180)), (False, False)),  # b–c = √(180² + 180²) = 254.6
+        "far": (((0, 0), (200, 0), (1000, 0), (1200, 0)), (False, False)),
+    }
+    for name, ((a, b, c, d), (prot, bidi)) in cases.items():
+        pos = {"a": a, "b": b, "c": c, "d": d}
+        links = [("a", "b"), ("c", "d")]
+        assert conflict_graph(links, pos, R).number_of_edges() == prot, name
+        assert conflict_graph(links, pos, R, model="bidirectional").number_of_edges() == bidi, name
+
+
+def test_bidirectional_matches_brute_force_and_contains_protocol():
+    rng = random.Random(13)
+    for trial in range(40):
+        n = rng.randint(2, 12)
+        pos = {f"v{i}": (rng.uniform(0, 800), rng.uniform(0, 800)) for i in range(n)}
+        tx = rng.uniform(150, 400)
+        links = [(a, b) for a in pos for b in pos if a != b and math.dist(pos[a], pos[b]) <= tx]
+        rng.shuffle(links)
+        r = rng.uniform(0, 2.5 * tx)
+        g = conflict_graph(links, pos, r, model="bidirectional")
+        assert list(g) == links and [g.nodes[l]["index"] for l in g] == list(range(len(links)))
+        assert pairs(g) == brute_bidirectional(links, pos, r), trial
+        assert pairs(conflict_graph(links, pos, r)) <= pairs(g), trial
+
+
+def test_bidirectional_paper_grid_by_hand():
+    # 3×4 grid, 200 m, R = 250 m: only the 4-neighbours (200 m) are in range, the diagonals
+    # (283 m) are not. The loops' routes run along the rows, both directions: 18 links.
+    pos = grid_positions(3, 4, 200.0)
+    rows = [[f"n{4 * r + k}" for k in range(1, 5)] for r in range(3)]
+    links = [l for row in rows for l in [*zip(row, row[1:]), *zip(row[:0:-1], row[-2::-1])]]
+    assert len(links) == 18
+    g = conflict_graph(links, pos, 250, model="bidirectional")
+    # n6→n7: its endpoints and their neighbours are {n2, n3, n5, n6, n7, n8, n10, n11}, and every
+    # row link has an end among them: it conflicts with all 17 others; its contenders are all 12 nodes
+    assert g.degree(("n6", "n7")) == 17 and g.degree(("n7", "n6")) == 17
+    # n1→n2: ends {n1, n2}, neighbours {n5, n3, n6}: all of row 1 (5 others) and n5↔n6, n6↔n7 (4): 9;
+    # transmitters n1…n4 (row 1), n5, n6, n7
+    assert g.degree(("n1", "n2")) == 9
+    n = contenders(g)
+    assert n[("n6", "n7")] == 12 and n[("n1", "n2")] == 7 and n[("n2", "n3")] == 8 and n[("n5", "n6")] == 10
+    # protocol (DATA only), n6→n7: shared node: n7→n6, n5↔n6, n7↔n8 (5); a transmitter within R
+    # of its receiver n7 (n3, n11): n3→n4, n3→n2, n11→n12, n11→n10 (4); a receiver within R of
+    # its transmitter n6 (n2, n10), not yet counted: n1→n2, n9→n10 (2): 11
+    assert conflict_graph(links, pos, 250).degree(("n6", "n7")) == 11
+    assert pairs(conflict_graph(links, pos, 250)) == brute_conflicts(links, pos, 250)
+
+
+def test_contenders_by_hand():
+    # LINE4 at 250 m, protocol: A→B does not conflict with D→C, so its transmitters are A, B, C
+    # (A→B itself, B→A, B→C, C→B, C→D); bidirectional: every link hears every other, all 4
+    assert contenders(conflict_graph(LINKS4, LINE4, 250))[("A", "B")] == 3
+    assert set(contenders(conflict_graph(LINKS4, LINE4, 250, "bidirectional")).values()) == {4}
+    assert contenders(conflict_graph([("A", "B")], LINE4, 250)) == {("A", "B"): 1}
+
+
+def test_conflict_graph_rejects_an_unknown_model():
+    with pytest.raises(ValueError, match="interference model"):
+        conflict_graph(LINKS4, LINE4, 250, model="physical")
 
 
 # ---------------------------------------------------------------- independent sets
@@ -268,6 +368,20 @@ def test_single_hop_region_is_the_simplex():
         assert region.contains(r) == (load < 1)
         assert in_capacity_region(dict(zip(links, r)), g, cap) == (load < 1)
         assert max_scaling(r, g, cap) == pytest.approx(1 / load, rel=1e-9)
+
+
+def test_per_link_capacities_as_a_sequence():
+    # l1 – l2 – l3 a path of conflicts, c = (1, 2, 4): Λ = {r1/1 + r2/2 ≤ 1, r2/2 + r3/4 ≤ 1}
+    g = nx.Graph([("l1", "l2"), ("l2", "l3")])
+    nx.set_node_attributes(g, {"l1": 0, "l2": 1, "l3": 2}, "index")
+    region = CapacityRegion(g, np.array([1.0, 2.0, 4.0]))
+    assert np.allclose(region.capacity, [1, 2, 4])
+    assert np.allclose(region.vertices, [[1, 0, 4], [0, 2, 0]])
+    assert region.vertices.tolist() == CapacityRegion(g, {"l1": 1.0, "l2": 2.0, "l3": 4.0}).vertices.tolist()
+    assert region.time_share([0.5, 1.0, 0.0])[0] == pytest.approx(1.0)
+    assert region.max_scaling([0.25, 0.5, 3.0]) == pytest.approx(1 / (0.25 + 0.75))
+    with pytest.raises(ValueError, match="3 links"):
+        CapacityRegion(g, [1.0, 2.0])
 
 
 def test_three_link_path_region_closed_form():

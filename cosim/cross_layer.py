@@ -33,7 +33,8 @@ headers of the packets it handles — no entity reads another's state:
 - **outer loop (Table I)**: a loop with ``delay_requirement: optimal`` takes one step of the
   adjustment once its inner loop has settled — at least ``outer_period`` s after the last
   step, and the mean T_h of the last ``settle_window`` s within ±``settle_band`` of the
-  window before — starting from the W^l bound D^l of the model (``adaptation.capacity``).
+  window before, or T_h moving away from D_h (settling cannot flip the sign the step
+  needs) — starting from the W^l bound D^l of the model (``adaptation.capacity``).
 
 Start (``adaptation.start``): ``model`` — every ν_l at the model's price scale ν0 and μ_f at
 the model's scale μ0_f; ``cold`` — prices consistent with the initial sampling periods, each
@@ -361,9 +362,12 @@ class CrossLayerFederate:
                 control.violation_echoed or 0.0))
 
     def _settled(self, lp: LoopState, t: float) -> bool:
-        """The inner loop has settled for Table I: at least ``outer_period`` s since the last
-        step, and the mean T_h over the last ``settle_window`` s within ±``settle_band`` of
-        the mean over the window before it (no trend left; noise averages out)."""
+        """Table I may take its next step: at least ``outer_period`` s since the last one,
+        and the inner loop settled — the mean T_h over the last ``settle_window`` s within
+        ±``settle_band`` of the mean over the window before (no trend left; noise averages
+        out) — or moving away from D_h, so that settling cannot change the sign of
+        T_h − D_h that the step needs (a D_h below what the network can give winds the
+        delay price up and T_h with it; waiting for that to settle would wait for ever)."""
         a = self.params
         recent, w = lp.recent, a.settle_window
         while recent and recent[0][0] <= t - 2 * w + 1e-9:
@@ -375,7 +379,9 @@ class CrossLayerFederate:
         if not new or not old:
             return False
         m1, m0 = sum(new) / len(new), sum(old) / len(old)
-        return abs(m1 - m0) <= a.settle_band * m0
+        if abs(m1 - m0) <= a.settle_band * m0:
+            return True
+        return (m1 > m0 and m1 - lp.D > a.epsilon) or (m1 < m0 and m1 < lp.D)
 
     def _table_one_step(self, lp: LoopState, t: float) -> None:
         """One step of Table I on D_h, from the mean sampling time over the settle window."""

@@ -135,15 +135,20 @@ def test_conflict_graph_rejects_bad_input():
         conflict_graph([("A", "B")], LINE4, -1)
 
 
-def test_conflict_graph_matches_brute_force_on_random_layouts():
-    rng = random.Random(7)
-    for trial in range(40):
+def random_layouts(seed: int, trials: int = 40):
+    """(trial, positions, links in range in random order, interference range) of random layouts."""
+    rng = random.Random(seed)
+    for trial in range(trials):
         n = rng.randint(2, 12)
         pos = {f"v{i}": (rng.uniform(0, 800), rng.uniform(0, 800)) for i in range(n)}
         tx = rng.uniform(150, 400)
         links = [(a, b) for a in pos for b in pos if a != b and math.dist(pos[a], pos[b]) <= tx]
         rng.shuffle(links)
-        r = rng.uniform(0, 2.5 * tx)
+        yield trial, pos, links, rng.uniform(0, 2.5 * tx)
+
+
+def test_conflict_graph_matches_brute_force_on_random_layouts():
+    for trial, pos, links, r in random_layouts(7):
         g = conflict_graph(links, pos, r)
         assert list(g) == links
         assert pairs(g) == brute_conflicts(links, pos, r), trial
@@ -192,14 +197,7 @@ def test_bidirectional_pairs_in_the_plane_by_hand():
 
 
 def test_bidirectional_matches_brute_force_and_contains_protocol():
-    rng = random.Random(13)
-    for trial in range(40):
-        n = rng.randint(2, 12)
-        pos = {f"v{i}": (rng.uniform(0, 800), rng.uniform(0, 800)) for i in range(n)}
-        tx = rng.uniform(150, 400)
-        links = [(a, b) for a in pos for b in pos if a != b and math.dist(pos[a], pos[b]) <= tx]
-        rng.shuffle(links)
-        r = rng.uniform(0, 2.5 * tx)
+    for trial, pos, links, r in random_layouts(13):
         g = conflict_graph(links, pos, r, model="bidirectional")
         assert list(g) == links and [g.nodes[l]["index"] for l in g] == list(range(len(links)))
         assert pairs(g) == brute_bidirectional(links, pos, r), trial

@@ -250,7 +250,7 @@ class CrossLayerFederate:
                 route = [by_link[l] for l in flow.net_flow.route]
                 phi = route[0].phi
                 slope = abs(float(phi.dphi(phi.inv(lp.D / len(route)))))
-                nu = float(np.mean([s.nu / max(1, len(s.link.mu_seen) or self._flows_on(s)) for s in route]))
+                nu = float(np.mean([s.nu / max(1, self._flows_on(s)) for s in route]))
                 lp.mu[name] = nu / slope if a.start == "model" else 0.0
                 flow.mu = lp.mu[name]
 

@@ -12,9 +12,11 @@ and the prices follow the projected gradient of the dual (27):
     ν_l ← [ν_l + β (y_l + σ_l − ĉ_l)]⁺,   y_l = Σ_{f∈F(l)} z_{h(f)}            (a link)
     μ_f ← [μ_f + γ_f (Σ_{l∈L(f)} φ_l(σ_l) − D_{h(f)})]⁺                         (a flow)
 
-Each update needs only what its entity sees, so the same functions run online: a link
-measures its arrival rate y_l and share ĉ_l, a flow its end-to-end delay, a loop the price
-sum κ_h its packets collected; the prices travel in the packet headers.
+Each update needs only what its entity sees. Online (:mod:`cosim.cross_layer`) the same
+decisions (32, 33: ``rate_from_price``, ``margin_from_prices``) run on measured y_l, ĉ_l and
+delays, the prices travelling in the packet headers, but the price steps are relative
+(log-domain, :class:`cosim.cross_layer.RelativeStep`) so that they reach their values from
+any start; the additive steps here are the reference iteration on the model.
 
 Choices (paper: "sufficiently small" steps, no σ bounds):
 

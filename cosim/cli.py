@@ -115,7 +115,10 @@ def _utility(args: argparse.Namespace) -> int:
         from .delay_tuning import model_summary
         from .optimization import network_model
 
-        summaries = {kind: model_summary(network_model(experiment, capacity=kind), us) for kind in ("nominal", "calibrated")}
+        for kind in ("nominal", "calibrated"):
+            if sys.stderr.isatty():  # Table I on a multi-hop model takes tens of W1 solves: say what is running
+                print(f"cosim: solving W^l, W and Table I on the model, {kind} capacities ...", file=sys.stderr, flush=True)
+            summaries[kind] = model_summary(network_model(experiment, capacity=kind), us)
     if args.json:
         if summaries:
             table["network_model"] = {"default": experiment.adaptation.capacity, **summaries}

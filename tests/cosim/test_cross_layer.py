@@ -102,7 +102,8 @@ def test_the_single_hop_finds_the_knee_from_any_start(mac):
     finals = {name: [final(lp) for lp in lps] for name, lps in loops.items()}
     everything = [T for Ts in finals.values() for T in Ts]
     assert max(everything) / min(everything) < 1.10, finals            # equal within ±5 % across starts
-    assert all(abs(T / knee(mac) - 1) < 0.05 for T in everything), (knee(mac), finals)  # DCF 13.2 ms, max-weight 8.3 ms
+    # within ±10 % of the knee (issue 13; measured: −4.5 … +2.5 %): DCF 13.2 ms, max-weight 8.31 ms
+    assert all(abs(T / knee(mac) - 1) < 0.10 for T in everything), (knee(mac), finals)
     for name, lps in loops.items():
         for lp in lps:
             assert loss(lp) <= (0.02 if name == "cold from 5 ms" else 0.01), (name, lp.name, loss(lp))
@@ -126,14 +127,16 @@ def test_the_grid_from_a_cold_start_gives_the_middle_loop_the_largest_delay_requ
     cl = run(GRID, tuple(STARTS["cold from 50 ms"]) + tuple(NO_WAVES), 180)  # Table I climbs from D^l = 17 ms
     T = [final(lp) for lp in cl.loops]
     D = [lp.D for lp in cl.loops]
+    print(f"grid: T {T}, D {D}, loss {[loss(lp) for lp in cl.loops]}")
     assert T[1] > max(T[0], T[2]) and D[1] > max(D[0], D[2]), (T, D)
     for lp in cl.loops:
         flows = (lp.sensor, lp.control)
         mean_delay = sum(f.delays.sum for f in flows) / sum(f.delivered for f in flows)
         assert mean_delay < 2 * final(lp), (lp.name, mean_delay)
     # the edge loops lose at most 2 %; the middle one, with hidden terminals on both sides,
-    # 5 % (3.4 % over 180 s, 2.5 % in the last minute; the network alone loses 1-1.6 % of
-    # its packets even at T = 70-100 ms with the loops' instants aligned)
+    # 5 % (measured 0.7 / 3.2 / 0.6 %; with the wave blocks on 0.8 / 4.2 / 0.8 %). Issue 13
+    # asks for 2 % on every loop: not met — the network alone loses 1-1.6 % of loop 2's
+    # packets at T = 70-100 ms with the loops' instants aligned
     assert loss(cl.loops[0]) < 0.02 and loss(cl.loops[2]) < 0.02 and loss(cl.loops[1]) < 0.05, [loss(lp) for lp in cl.loops]
 
 

@@ -69,7 +69,7 @@ class Flow:
     price_echoed: float | None = None   # the path price beyond the first hop, and the violation with
     violation_echoed: float | None = None  # its time stamp, as the source learned them from the
     violation_echo_time: float = -1.0   # reverse flow's headers
-    recent_delays: deque = field(default_factory=deque, repr=False)  # (arrival, delay, late) at the destination
+    recent_delays: deque = field(default_factory=deque, repr=False)  # (arrival, delay) at the destination
     deadline_at_dst: float = math.inf   # D_f read from the newest packet's header
 
     @property
@@ -213,16 +213,11 @@ class PacketFederate(NetworkFederate):
     delay_quantile: float | None = None  # the destinations measure this quantile of the delay instead of its mean
 
     def measure_delays(self, now: float, window: float) -> None:
-        """Each destination's view of its flow over the last ``window`` s, stamped ``now``.
-
-        d_f: the ``delay_quantile`` of the delays of the packets that arrived in the window
-        (a lost packet — a gap in the sequence numbers — counts as a delay beyond any
-        bound), or their mean. The violation echoed to the source for its delay price: the
-        delay constraint as a chance constraint P(d > D_f) ≤ 1 − q, measured as the fraction
-        of packets later than the D_f their headers carry (lost ones count), over 1 − q —
-        graded near the knee of a MAC, where d_f itself jumps from below D_f to seconds;
-        with the mean, d_f / D_f (eq. 21).
-        """
+        """Each destination's view of its flow over the last ``window`` s, stamped ``now``:
+        d_f, the ``delay_quantile`` of the delays of the packets that arrived in the window
+        (a lost packet — a gap in the sequence numbers — counts as a delay beyond any bound)
+        or, with ``delay_quantile`` None, their mean (eq. 21); and the violation d_f / D_f
+        echoed to the source for its delay price, D_f as the newest header carried it."""
         q = self.delay_quantile
         for flow in self.flows:
             recent = flow.recent_delays
@@ -230,17 +225,15 @@ class PacketFederate(NetworkFederate):
                 recent.popleft()
             if not recent:
                 continue
-            d = [x for _, x, _ in recent]
             if q is None:
-                finite = [x for x in d if x != math.inf]
+                finite = [x for _, x in recent if x != math.inf]
                 if not finite:
                     continue
                 flow.delay_at_dst = sum(finite) / len(finite)
-                flow.violation_at_dst = flow.delay_at_dst / flow.deadline_at_dst
             else:
-                d.sort()
+                d = sorted(x for _, x in recent)
                 flow.delay_at_dst = d[min(len(d) - 1, int(math.ceil(q * len(d))) - 1)]  # the empirical q-quantile
-                flow.violation_at_dst = flow.delay_at_dst / flow.deadline_at_dst
+            flow.violation_at_dst = flow.delay_at_dst / flow.deadline_at_dst
             flow.violation_time = now
 
     def receive(self, packet: Packet, time: Time) -> None:
@@ -271,8 +264,8 @@ class PacketFederate(NetworkFederate):
         delay = now - packet.sent
         missing = packet.seq - flow.seq_at_dst - 1
         if missing > 0:  # a gap in the sequence numbers: lost packets, delays beyond any bound
-            flow.recent_delays.extend([(now, math.inf, True)] * min(missing, 1000))
-        flow.recent_delays.append((now, delay, delay > packet.deadline))
+            flow.recent_delays.extend([(now, math.inf)] * min(missing, 1000))
+        flow.recent_delays.append((now, delay))
         flow.deadline_at_dst = packet.deadline
         if packet.seq > flow.seq_at_dst:
             flow.seq_at_dst = packet.seq

@@ -193,9 +193,9 @@ class Link:
         self.backlogged_time = 0.0  # ∫ [occupancy > 0] dt
         self._backlogged_since = 0.0
         self.mu_seen: dict[int, float] = {}  # newest delay price μ_f seen in headers, per flow
-        # MAC service times (head of line → ACK, or → drop), what a node measures its capacity from
-        self.served = 0           # packets that left service (delivered or dropped)
-        self.service_time = 0.0   # their total service time
+        # Σ MAC service time (head of line → ACK, or → drop) of the packets that left service:
+        # what a node measures its capacity from
+        self.service_time = 0.0
 
     def occupy(self, now: float) -> None:
         if self.occupancy == 0:

@@ -154,7 +154,6 @@ class Network:
         if packet.enqueued > start:
             start = packet.enqueued
         self._free_since[server] = now
-        link.served += 1
         link.service_time += now - start
 
     def _drop(self, link: Link | None, packet: Packet, reason: str) -> None:

@@ -11,6 +11,7 @@ saturation knees the network itself gives (six packets per T through one channel
 Bianchi's S(6), max-weight six slots) and the model's optima for both capacity choices.
 
     python benchmarks/bench_cross_layer.py [--duration 180] [--workers 2] [--only single_hop|grid]
+        [--phase aligned|random|SECONDS] [--set KEY=VALUE ...]
 """
 
 from __future__ import annotations
@@ -98,14 +99,17 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=180.0)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--only", choices=("single_hop", "grid"))
+    ap.add_argument("--phase", default="aligned", help="every loop's sampling.phase: aligned | random | seconds")
+    ap.add_argument("--set", action="append", default=[], help="more overrides, as cosim run --set")
     args = ap.parse_args()
+    extra = [f"loops.{i}.sampling.phase={args.phase}" for i in range(3)] + args.set
     jobs = []
     if args.only != "grid":
         for mac in ("dcf", "maxweight"):
             for start, ov in starts(3).items():
-                jobs.append((f"single hop {mac} {start}", SINGLE, [f"network.mac={mac}"] + ov, args.duration))
+                jobs.append((f"single hop {mac} {start}", SINGLE, [f"network.mac={mac}"] + ov + extra, args.duration))
     if args.only != "single_hop":
-        jobs.append(("grid dcf cold 50 ms", GRID, starts(3)["cold 50 ms"], args.duration))
+        jobs.append(("grid dcf cold 50 ms", GRID, starts(3)["cold 50 ms"] + extra, args.duration))
     print(f"{args.duration:g} s runs; saturation knees: " + ", ".join(f"{k} {1e3 * v:.2f} ms" for k, v in knees().items()))
     print("\n".join(model_optima()))
     print(f"{'run':34s} {'loop':6s} {'T [ms]':>7s} {'settle [s]':>10s} {'dev>30s':>8s} {'loss':>7s} {'last 1/3':>8s} "

@@ -146,7 +146,9 @@ class Sampling(Strict):
     the prices the network carries (``period`` is where it starts), under the delay
     requirement D_h: ``optimal`` (Table I's adjustment, from the W^l lower bound) or a
     fixed number of seconds (the paper's baselines 0.05 and 0.0085). T_h stays within
-    [min_period, max_period].
+    [min_period, max_period]. ``phase`` offsets the loop's instants (first at t = 0, then
+    φ + k·T): ``aligned`` (φ = 0, all loops sample together), ``random`` (φ uniform in
+    [0, period) from the seed, as independent clocks) or φ in seconds.
     """
 
     policy: Literal["fixed", "adaptive"] = "fixed"
@@ -154,11 +156,14 @@ class Sampling(Strict):
     delay_requirement: Union[Literal["optimal"], PositiveFloat] = "optimal"
     min_period: PositiveFloat = 0.002
     max_period: PositiveFloat = 0.4
+    phase: Union[Literal["aligned", "random"], NonNegativeFloat] = "aligned"
 
     @model_validator(mode="after")
     def _bounds(self) -> "Sampling":
         if not self.min_period <= self.period <= self.max_period and self.policy == "adaptive":
             raise ValueError(f"period {self.period} must lie in [min_period {self.min_period}, max_period {self.max_period}]")
+        if not isinstance(self.phase, str) and self.phase >= self.period:
+            raise ValueError(f"phase {self.phase} s must lie in [0, period {self.period}): the offset of the loop's instants")
         return self
 
 

@@ -223,12 +223,14 @@ def add_loop_flows(federate, experiment: Experiment, i: int):
 def network_study(experiment: Experiment, periods: list[float], duration: float | None = None) -> list[dict[str, Any]]:
     """Every loop of the experiment as two periodic flows at sampling time T, network alone.
 
-    Both flows of a loop send at the loop's instants t_k = k·T (as the co-simulation's plant
-    and controller do); one row per T with the paper's utilisation (payload load over
+    Both flows of a loop send at the loop's instants — t = 0, then φ + k·T with the loop's
+    ``sampling.phase`` φ — as the co-simulation's plant and controller do; one row per T with the paper's utilisation (payload load over
     capacity), the MAC's airtime, and end-to-end delay and loss over all flows.
     """
     from network.report import network_summary
     from network.traffic import periodic
+
+    from .sampling import loop_phase
 
     from .run import STREAM_NETWORK
 
@@ -247,7 +249,10 @@ def network_study(experiment: Experiment, periods: list[float], duration: float 
                     flow = network.add_flow(name, src, dst, spec.routes.get(name))
                 except TopologyError as e:
                     raise ConfigError(f"loops.{i}: {e}") from None
-                periodic(network, flow, T, spec.packet_size, until=duration)
+                phase = loop_phase(loop.sampling.phase, T, experiment.seed, i)
+                if phase:
+                    network.send(flow, spec.packet_size)  # t = 0, the loop's first instant
+                periodic(network, flow, T, spec.packet_size, start=T + phase if phase else 0.0, until=duration)
                 flows.append(flow)
         network.run(duration)
         delays = DelaySketch()

@@ -35,14 +35,14 @@ from .network_federate import ChannelFederate, NetworkFederate, PacketFederate
 from .packet_network import add_loop_flows, build_network
 from .report import build_report, report_header, write_report
 from .rti import RTI
-from .sampling import FixedSampling, SamplingClock
+from .sampling import FixedSampling, SamplingClock, loop_phase
 from .signals import ReferenceSignal, WhiteNoise
 from .wave import ControllerSide, PlantSide
 from .trace import (LOOP_FORMAT, LOOP_SCHEMA, LOOP_TOPIC, PACKET_FORMAT, PACKET_SCHEMA, PACKET_TOPIC, STATS_SCHEMA,
                     STATS_TOPIC, STATUS_SCHEMA, STATUS_TOPIC, TraceWriter, package_versions)
 
 # Independent random streams, one per purpose, all from the experiment's seed.
-STREAM_NETWORK, STREAM_DISTURBANCE = 0, 1
+STREAM_NETWORK, STREAM_DISTURBANCE = 0, 1  # 2: the loops' phases (cosim.sampling)
 
 
 def rng(seed: int, *key: int) -> np.random.Generator:
@@ -127,7 +127,7 @@ def build(experiment: Experiment, pairs: list[tuple[FMUModel, FMUModel]], trace:
             adaptive.append((i, policy, sensor, control))
         else:
             policy = FixedSampling(loop.sampling.period)
-        clock = SamplingClock(policy)
+        clock = SamplingClock(policy, loop_phase(loop.sampling.phase, loop.sampling.period, experiment.seed, i))
         d = loop.plant.disturbance
         noise = WhiteNoise(d.psd, d.bursts, rng(experiment.seed, STREAM_DISTURBANCE, i)) if d is not None else None
         record = LoopRecord(loop.name, metrics_from=experiment.reference.period)

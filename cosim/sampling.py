@@ -12,7 +12,27 @@ prices the network carries.
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import Protocol, Union
+
+import numpy as np
+
+# the random stream of the loops' phases (cosim.run numbers the others: network 0, disturbance 1)
+STREAM_PHASE = 2
+
+
+def loop_phase(phase: Union[str, float], period: float, seed: int, index: int) -> float:
+    """Loop ``index``'s phase φ in seconds: its instants are t_0 = 0, then φ + k·T.
+
+    ``aligned``: φ = 0, every loop samples at the same instants (the paper's ns-2 runs do).
+    ``random``: φ uniform in [0, T_0) from the experiment's seed, one draw per loop, as
+    independent clocks would be. A number is φ itself.
+    """
+    if phase == "aligned":
+        return 0.0
+    if phase == "random":
+        rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(STREAM_PHASE, index)))
+        return float(rng.uniform(0.0, period))
+    return float(phase)
 
 
 class SamplingPolicy(Protocol):
@@ -33,13 +53,15 @@ class FixedSampling:
 class SamplingClock:
     """The sampling instants of one loop, shared by its plant and its controller.
 
-    Instants are kept in integer nanoseconds, so they do not drift: 160 steps of 12.5 ms
+    The first instant is t = 0; with a phase φ the next is T_0 + φ, so the loop samples at
+    φ + k·T from then on (independent clocks). Instants are kept in integer nanoseconds, so they do not drift: 160 steps of 12.5 ms
     end at exactly 2 s, not at 1.9999999999999782 s. T_k is therefore a multiple of 1 ns,
     and the same T_k is always the same float (the FMUs cache their exponentials by it).
     """
 
-    def __init__(self, policy: SamplingPolicy) -> None:
+    def __init__(self, policy: SamplingPolicy, phase: float = 0.0) -> None:
         self.policy = policy
+        self._phase_ns = round(phase * 1e9)
         self.k = -1
         self.t = -1.0
         self.period = 0.0
@@ -54,6 +76,8 @@ class SamplingClock:
             if self.k:
                 self._ns = self._next_ns
             step = max(1, round(self.policy.next_period(t, self.k) * 1e9))
+            if not self.k:
+                step += self._phase_ns  # the first interval is T_0 + φ: the loop's phase
             self._next_ns = self._ns + step
             self.period = step / 1e9
             self.next_t = self._next_ns / 1e9

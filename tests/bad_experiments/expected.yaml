@@ -237,3 +237,6 @@ range_start_scale_zero.yaml:
 range_start_scale_negative.yaml:
   error: 'adaptation.start_scale: expected a number > 0.0, got -4'
   line: 42
+range_phase_beyond_period.yaml:
+  error: "loops.0.sampling: phase 0.02 s must lie in [0, period 0.0125): the offset of the loop's instants"
+  line: 46

@@ -96,10 +96,13 @@ class Linearization(Strict):
     identification from a short random excitation through co-simulation (``step`` s per
     sample, ``samples`` samples, inputs ±``amplitude`` around their start values).
     ``order``: the model order identified when the states are unknown (default: found
-    from the data).
+    from the data). ``about``: the operating point — the FMU's own start (its initial
+    state and the inputs' start values: ``start``) or the steady state it reaches with those
+    inputs (``steady``, found with model exchange); the model is in deviations from it.
     """
 
     method: Literal["auto", "model_exchange", "identification"] = "auto"
+    about: Literal["start", "steady"] = "start"
     amplitude: PositiveFloat = 1e-3
     step: PositiveFloat = 0.01
     samples: Annotated[int, Field(ge=20, le=100000)] = 400

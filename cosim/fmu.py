@@ -41,7 +41,9 @@ class FMUModel:
     """A co-simulation FMU with named real inputs and outputs.
 
     ``u`` and ``y`` are the preallocated ctypes arrays of the inputs and outputs, in the
-    order given: write ``u[i]``, call :meth:`step`, read ``y[i]``.
+    order given: write ``u[i]``, call :meth:`step`, read ``y[i]``. A name ``v[i]`` (``v[i,j]``)
+    that is not a variable of its own selects one element of the FMI 3 array variable ``v``
+    (1-based, row-major); the array's other elements keep their values.
     """
 
     def __init__(
@@ -68,8 +70,9 @@ class FMUModel:
         if (md.coSimulation if self.kind == "CS" else md.modelExchange) is None:
             raise FMUError(f"{where}: {path.name} has no {'co-simulation' if self.kind == 'CS' else 'model exchange'} interface")
         variables = {v.name: v for v in md.modelVariables}
-        in_vars = [_lookup(variables, name, ("input",), where, "input", path.name) for name in inputs]
-        out_vars = [_lookup(variables, name, ("output", "local"), where, "output", path.name) for name in outputs]
+        in_el = [element(variables, name, ("input",), where, "input", path.name) for name in inputs]
+        out_el = [element(variables, name, ("output", "local"), where, "output", path.name) for name in outputs]
+        in_vars, out_vars = [v for v, _ in in_el], [v for v, _ in out_el]
         for var, role in [(v, "input") for v in in_vars] + [(v, "output") for v in out_vars]:
             if var.type not in REAL_TYPES:
                 raise FMUError(f"{where}: {path.name}: {role} {var.name!r} is {var.type}, expected a Real variable")
@@ -77,9 +80,18 @@ class FMUModel:
         for name, value in (start_values or {}).items():
             var = _lookup(variables, name, ("parameter", "input", "local", "output", "calculatedParameter",
                                             "structuralParameter", "independent"), where, "parameter", path.name)
-            check_start_value(var, value, f"{where}.parameters.{name}", path.name)
             start_vars[var] = value
+        structural = {v.name: x for v, x in start_vars.items() if v.causality == "structuralParameter"}
+        for var, value in start_vars.items():
+            check_start_value(var, value, f"{where}.parameters.{var.name}", path.name, variables, structural)
         self.in_vars, self.out_vars = in_vars, out_vars
+        self.input_names, self.output_names = list(inputs), list(outputs)
+        sizes = structural
+        self._in_el, self._out_el = [], []
+        for names, elements, layout in ((inputs, in_el, self._in_el), (outputs, out_el, self._out_el)):
+            for name, (v, index) in zip(names, elements):
+                shape = array_shape(v, variables, sizes)
+                layout.append((v, flat_index(index, shape, name, where, path.name), math.prod(shape)))
 
         infos = check_archive(path, where)  # read_fmu checked it too; the file may have changed since
         self._log: list[str] = []
@@ -135,7 +147,12 @@ class FMUModel:
             self._flags = [ctypes.c_bool() for _ in range(3)]
             self._last_time = ctypes.c_double()
             self._step_args = (True, *[ctypes.byref(f) for f in self._flags], ctypes.byref(self._last_time))
-        self._check(self._get(c, self._out_vr, self._ny, self.y, *self._n_values(self._ny)), "get outputs", 0.0)
+        if self._in_pos is not None:  # the arrays' other elements keep the values the FMU starts with
+            self._check(self._get(c, self._in_vr, self._in_nvr, self._in_buf, self._in_nval), "get inputs", 0.0)
+            for j, p in enumerate(self._in_pos):
+                self.u[j] = self._in_buf[p]
+        self._check(self._get(c, self._out_vr, self._out_nvr, self._out_buf, *self._n_values(self._out_nval)), "get outputs", 0.0)
+        self._gather_outputs()
         self._raw_step = self._bind_step()
 
     def _instantiate2(self) -> None:
@@ -149,13 +166,31 @@ class FMUModel:
         self._slave.instantiate(callbacks=self._callbacks)
 
     def _arrays(self, in_vars, out_vars) -> None:
+        """The value references and buffers the FMU calls take. Scalars: ``u``/``y`` are the
+        buffers. Array elements: the buffers hold every element of each array variable
+        (nValues), ``_in_pos``/``_out_pos`` say where each of ``u``/``y`` sits in them."""
         c_vr = ctypes.c_uint32
-        self._in_vr = (c_vr * len(in_vars))(*[v.valueReference for v in in_vars])
-        self._out_vr = (c_vr * len(out_vars))(*[v.valueReference for v in out_vars])
         self.u = (ctypes.c_double * len(in_vars))()
         self.y = (ctypes.c_double * len(out_vars))()
         self._nu, self._ny = len(in_vars), len(out_vars)
         self._u_raw, self._y_raw = self.u, self.y  # what the FMU sees (before scaling)
+        (in_vr, self._in_nval, self._in_pos), (out_vr, self._out_nval, self._out_pos) = _layout(self._in_el), _layout(self._out_el)
+        self._in_vr, self._out_vr = (c_vr * len(in_vr))(*in_vr), (c_vr * len(out_vr))(*out_vr)
+        self._in_nvr, self._out_nvr = len(in_vr), len(out_vr)
+        self._in_buf = self.u if self._in_pos is None else (ctypes.c_double * self._in_nval)()
+        self._out_buf = self.y if self._out_pos is None else (ctypes.c_double * self._out_nval)()
+
+    def _gather_outputs(self) -> None:
+        if self._out_pos is not None:
+            buf, y = self._out_buf, self._y_raw
+            for j, p in enumerate(self._out_pos):
+                y[j] = buf[p]
+
+    def _scatter_inputs(self) -> None:
+        if self._in_pos is not None:
+            buf, u = self._in_buf, self._u_raw
+            for j, p in enumerate(self._in_pos):
+                buf[p] = u[j]
 
     def _bind_scaling(self, input_scale: float, output_scale: float) -> None:
         """``u``/``y`` in the loop's units; the FMU sees ``input_scale·u[0]`` and its first
@@ -214,7 +249,12 @@ class FMUModel:
         self._arrays(in_vars, out_vars)
         self._set = fmu.setReal if fmi2 else fmu.setFloat64
         self._get = fmu.getReal if fmi2 else fmu.getFloat64
-        self.n_states = md.numberOfContinuousStates
+        if self._in_pos is not None:
+            self._in_buf[:] = self._get(list(self._in_vr), self._in_nval)
+            for j, p in enumerate(self._in_pos):
+                self.u[j] = self._in_buf[p]
+        # FMI 3 counts array states element by element; the model description lists arrays once
+        self.n_states = md.numberOfContinuousStates if fmi2 else fmu.getNumberOfContinuousStates()
         from fmpy.sundials import CVodeSolver
 
         class _HeldInput:  # the inputs are held over the step: nothing to apply inside it
@@ -243,21 +283,31 @@ class FMUModel:
         self._next_event = next_time if defined else math.inf
 
     def _read_outputs(self, t: float) -> None:
-        fmu = self._slave
-        if self.n_states:  # evaluate the model at the final state (some FMUs compute outputs there)
-            (fmu.getDerivatives if self.fmi_version.startswith("2") else fmu.getContinuousStateDerivatives)(self._dx, self.n_states)
-        values = self._get(list(self._out_vr))
-        for i, v in enumerate(values):
-            self._y_raw[i] = v
-        if not all(math.isfinite(v) for v in values):
+        # Outputs before any other evaluation: OpenModelica's ME FMUs compute outputs lazily,
+        # and a getDerivatives call first leaves them stale (FMI allows either order).
+        self._pull_outputs()
+        if not all(math.isfinite(v) for v in self._y_raw):
             self._not_finite(t, "the step ending at")
+
+    def _pull_outputs(self) -> None:
+        """ME: read the outputs into ``_y_raw`` through fmpy's getters (all array elements)."""
+        values = self._get(list(self._out_vr)) if self.fmi_version.startswith("2") else self._get(list(self._out_vr), self._out_nval)
+        buf = self._out_buf
+        for i, v in enumerate(values):
+            buf[i] = v
+        self._gather_outputs()
+
+    def _push_inputs(self) -> None:
+        """ME: write ``_u_raw`` (into its arrays) to the FMU."""
+        self._scatter_inputs()
+        self._set(list(self._in_vr), list(self._in_buf))
 
     def _me_step(self, t: float, h: float) -> None:
         """Hold ``u`` and integrate from ``t`` to ``t + h`` with CVode, through events."""
         fmu, solver = self._slave, self._solver
         try:
             fmu.setTime(t)
-            self._set(list(self._in_vr), list(self._u_raw))
+            self._push_inputs()
             solver.reset(t)  # the held input jumps at t
             end, time = t + h, t
             while time < end - 1e-12 * max(1.0, abs(end)):
@@ -290,26 +340,50 @@ class FMUModel:
     def _bind_step(self):
         """``step(t, h)`` with everything it touches bound as locals (the hot path)."""
         c, set_, do, get = self._c, self._set, self._do, self._get
-        in_vr, nu, u, out_vr, ny, y = self._in_vr, self._nu, self.u, self._out_vr, self._ny, self.y
+        in_vr, nu, u, out_vr, ny, y = self._in_vr, self._in_nvr, self._in_buf, self._out_vr, self._out_nvr, self._out_buf
+        nu_val, ny_val = self._in_nval, self._out_nval
         fail, isfinite, fmi2, not_finite = self._fail, math.isfinite, self.fmi_version.startswith("2"), self._not_finite
         names = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal") if fmi2 else ("fmi3SetFloat64", "fmi3DoStep", "fmi3GetFloat64")
         extra = self._step_args
 
         def step(t: float, h: float) -> None:
             """Set ``u``, advance from ``t`` by ``h`` seconds, read ``y``."""
-            s = set_(c, in_vr, nu, u) if fmi2 else set_(c, in_vr, nu, u, nu)
+            s = set_(c, in_vr, nu, u) if fmi2 else set_(c, in_vr, nu, u, nu_val)
             if s > 1:
                 fail(names[0], s, t)
             s = do(c, t, h, *extra)
             if s > 1:
                 fail(names[1], s, t)
-            s = get(c, out_vr, ny, y) if fmi2 else get(c, out_vr, ny, y, ny)
+            s = get(c, out_vr, ny, y) if fmi2 else get(c, out_vr, ny, y, ny_val)
             if s > 1:
                 fail(names[2], s, t + h)
             if not isfinite(sum(y)):
                 not_finite(t)
 
+        if self._in_pos is None and self._out_pos is None:
+            return step
+        scatter, gather, array_step = self._scatter_inputs, self._gather_outputs, step
+
+        def step(t: float, h: float) -> None:  # noqa: F811 — array elements: through the buffers
+            scatter()
+            array_step(t, h)
+            gather()
+
         return step
+
+    def current_inputs(self) -> list[float]:
+        """The FMU's input values now (their start values before any step), into ``u``."""
+        fmi2 = self.fmi_version.startswith("2")
+        if self.kind == "ME":
+            values = self._get(list(self._in_vr)) if fmi2 else self._get(list(self._in_vr), self._in_nval)
+            for i, v in enumerate(values):
+                self._in_buf[i] = v
+        else:
+            self._check(self._get(self._c, self._in_vr, self._in_nvr, self._in_buf, *self._n_values(self._in_nval)), "get inputs", 0.0)
+        if self._in_pos is not None:
+            for j, p in enumerate(self._in_pos):
+                self._u_raw[j] = self._in_buf[p]
+        return list(self._u_raw)
 
     def set_inputs(self, t: float) -> None:
         """Write ``u`` to the FMU without stepping (outputs with direct feedthrough follow)."""
@@ -319,14 +393,13 @@ class FMUModel:
             for i in range(1, self._nu):
                 raw_u[i] = self.u[i]
         if self.kind == "ME":
-            self._set(list(self._in_vr), list(raw_u))
-            values = self._get(list(self._out_vr))
-            for i, v in enumerate(values):
-                raw_y[i] = v
+            self._push_inputs()
+            self._pull_outputs()
         else:
-            n = self._n_values(self._nu)
-            self._check(self._set(self._c, self._in_vr, self._nu, raw_u, *n), "set inputs", t)
-            self._check(self._get(self._c, self._out_vr, self._ny, raw_y, *self._n_values(self._ny)), "get outputs", t)
+            self._scatter_inputs()
+            self._check(self._set(self._c, self._in_vr, self._in_nvr, self._in_buf, *self._n_values(self._in_nval)), "set inputs", t)
+            self._check(self._get(self._c, self._out_vr, self._out_nvr, self._out_buf, *self._n_values(self._out_nval)), "get outputs", t)
+            self._gather_outputs()
         if raw_y is not self.y:
             for i in range(self._ny):
                 self.y[i] = raw_y[i]
@@ -340,22 +413,44 @@ class FMUModel:
 
     def _not_finite(self, t: float, after: str = "doStep at") -> None:
         """Raise for the first non-finite output (its name: the order of ``outputs``)."""
-        i, bad = next((i, v) for i, v in enumerate(self._y_raw) if not math.isfinite(v))
+        self._gather_outputs()
+        i, bad = next(((i, v) for i, v in enumerate(self._y_raw) if not math.isfinite(v)), (0, math.nan))
         what = "NaN" if math.isnan(bad) else f"not finite ({bad})"
-        raise SimulationError(f"{self.label}: output {self.out_vars[i].name!r} is {what} after {after} t={t:.6g} s")
+        raise SimulationError(f"{self.label}: output {self.output_names[i]!r} is {what} after {after} t={t:.6g} s")
 
     def _fail(self, call: str, status: int, t: float) -> None:
         name = STATUS[status] if 0 <= status < len(STATUS) else str(status)
         raise SimulationError(f"{self.label}: {call} at t={t:.6g} s returned {name}{self._last_log()}")
 
     def _apply_start_values(self, start_vars: dict) -> None:
+        """Start values before initialisation; FMI 3 structural parameters (array sizes)
+        first, in configuration mode, since the other arrays' sizes follow them."""
+        s = self._slave
+        structural = {v: x for v, x in start_vars.items() if v.causality == "structuralParameter"}
+        if structural:
+            try:
+                s.enterConfigurationMode()
+            except Exception as e:
+                names = ", ".join(v.name for v in structural)
+                raise FMUError(f"{self.label}: structural parameter(s) {names}: the FMU refused configuration mode "
+                               f"({_first_line(e)}{self._last_log()}); leave them at their start values") from None
+            self._set_values(structural)
+            s.exitConfigurationMode()
+        self._set_values({v: x for v, x in start_vars.items() if v not in structural})
+
+    def _set_values(self, start_vars: dict) -> None:
         s = self._slave
         for var, value in start_vars.items():
             vr = [var.valueReference]
             kind = var.type
             try:
-                if kind in ("Real", "Float64", "Float32"):
-                    (s.setReal if self.fmi_version.startswith("2") else s.setFloat64)(vr, [float(value)])
+                if kind in ("Real", "Float64", "Float32") and isinstance(value, (list, tuple)):
+                    import numpy as np  # an FMI 3 array, row-major
+
+                    s.setFloat64(vr, [float(x) for x in np.asarray(value, dtype=float).ravel()]) if kind == "Float64" else \
+                        s.setFloat32(vr, [float(x) for x in np.asarray(value, dtype=float).ravel()])
+                elif kind in ("Real", "Float64", "Float32"):
+                    (s.setReal if self.fmi_version.startswith("2") else getattr(s, "set" + kind))(vr, [float(value)])
                 elif kind in ("Integer", "Int32", "Int64", "Int16", "Int8", "UInt32", "UInt64", "UInt16", "UInt8", "Enumeration"):
                     if isinstance(value, bool) or int(value) != value:
                         raise FMUError(f"{self.label}: parameter {var.name!r} is an integer, got {value!r}")
@@ -514,9 +609,11 @@ def extract_archive(path: Path, infos: list[zipfile.ZipInfo], folder: str) -> No
             archive.extract(info, root)
 
 
-def check_start_value(var, value, where: str, fmu: str) -> None:
+def check_start_value(var, value, where: str, fmu: str, variables: dict | None = None, structural: dict | None = None) -> None:
     """A start value must go to a variable the importer may set before initialisation:
-    an input, or a non-constant parameter / variable with initial exact or approx."""
+    an input, or a non-constant parameter / variable with initial exact or approx. An FMI 3
+    array takes a list (nested lists for a matrix, row-major) of its size (checked when
+    ``variables`` are given; ``structural``: the structural parameters the experiment sets)."""
     if var.variability == "constant":
         raise FMUError(f"{where}: {fmu}: {var.name!r} is a constant and cannot be set")
     if var.causality == "calculatedParameter":
@@ -527,6 +624,27 @@ def check_start_value(var, value, where: str, fmu: str) -> None:
         raise FMUError(f"{where}: {fmu}: {var.name!r} is a {var.causality} the FMU calculates (no start value to set); "
                        f"set a parameter or an input instead")
     kind = var.type
+    dims = getattr(var, "dimensions", None)
+    if isinstance(value, (list, tuple)) or dims:
+        if not dims:
+            raise FMUError(f"{where}: {fmu}: {var.name!r} is a scalar {kind}, expected one value, got a list")
+        if kind not in REAL_TYPES or not isinstance(value, (list, tuple)):
+            raise FMUError(f"{where}: {fmu}: {var.name!r} is an array of {kind}; expected a list of numbers "
+                           f"(nested lists for a matrix, row-major), got {value!r}")
+        import numpy as np
+
+        try:
+            flat = np.asarray(value, dtype=float).ravel()
+        except (TypeError, ValueError):
+            raise FMUError(f"{where}: {fmu}: {var.name!r}: expected a list of numbers (rows of equal length), got {value!r}") from None
+        if not np.all(np.isfinite(flat)):
+            raise FMUError(f"{where}: {fmu}: {var.name!r}: entries must be finite numbers")
+        if variables is not None:
+            size = math.prod(array_shape(var, variables, structural or {}))
+            if flat.size != size:
+                raise FMUError(f"{where}: {fmu}: {var.name!r} has {size} elements (shape "
+                               f"{array_shape(var, variables, structural or {})}), got {flat.size} values")
+        return
     if kind in REAL_TYPES:
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
             raise FMUError(f"{where}: {fmu}: {var.name!r} is {kind}, expected a finite number, got {value!r}")
@@ -561,6 +679,70 @@ def _lookup(variables: dict, name: str, causalities: tuple[str, ...], where: str
             hint = f"its {'/'.join(causalities)} variables are: {shown or 'none'}"
         raise FMUError(f"{where}: {fmu} has no {role} variable {name!r} ({hint})")
     return var
+
+
+def element(variables: dict, name: str, causalities: tuple[str, ...], where: str, role: str, fmu: str):
+    """(variable, indices or None) for ``name``: a variable, or ``v[i]`` / ``v[i,j]`` an
+    element of the FMI 3 array variable ``v`` (1-based)."""
+    if name not in variables and name.endswith("]") and "[" in name:
+        base, _, rest = name[:-1].partition("[")
+        var = variables.get(base)
+        if var is not None and getattr(var, "dimensions", None):
+            try:
+                index = [int(i) for i in rest.split(",")]
+            except ValueError:
+                raise FMUError(f"{where}: {fmu}: {name!r}: expected integer indices, e.g. {base}[1]") from None
+            if len(index) != len(var.dimensions):
+                raise FMUError(f"{where}: {fmu}: {name!r}: {base} has {len(var.dimensions)} dimension(s), got {len(index)} index(es)")
+            _lookup(variables, base, causalities, where, role, fmu)  # the causality check
+            return var, index
+    var = _lookup(variables, name, causalities, where, role, fmu)
+    if getattr(var, "dimensions", None):
+        first = ",".join("1" for _ in var.dimensions)
+        raise FMUError(f"{where}: {fmu}: {name!r} is an array; a loop signal is one element of it, e.g. '{name}[{first}]'")
+    return var, None
+
+
+def array_shape(var, variables: dict, structural: dict) -> list[int]:
+    """The shape of ``var`` ([] for a scalar): its dimensions' fixed sizes, or the values of
+    the structural parameters they name (``structural``: those the experiment sets)."""
+    by_vr = {v.valueReference: v for v in variables.values()}
+    shape = []
+    for d in getattr(var, "dimensions", None) or []:
+        if d.start is not None:
+            shape.append(int(d.start))
+        else:
+            p = by_vr[d.valueReference]
+            shape.append(int(structural.get(p.name, p.start)))
+    return shape
+
+
+def flat_index(index: list[int] | None, shape: list[int], name: str, where: str, fmu: str) -> int | None:
+    """Row-major position of the 1-based ``index`` in an array of ``shape``; FMUError outside."""
+    if index is None:
+        return None
+    flat = 0
+    for i, n in zip(index, shape):
+        if not 1 <= i <= n:
+            raise FMUError(f"{where}: {fmu}: {name!r}: index {i} outside 1..{n} (shape {shape})")
+        flat = flat * n + (i - 1)
+    return flat
+
+
+def _layout(elements) -> tuple[list[int], int, list[int] | None]:
+    """Unique value references, total values, and each element's position (None: one value
+    per reference, in order — the plain scalar case)."""
+    vrs, offsets, total, pos = [], {}, 0, []
+    for var, index, size in elements:
+        vr = var.valueReference
+        if vr not in offsets:
+            offsets[vr] = total
+            vrs.append(vr)
+            total += size
+        pos.append(offsets[vr] + (index or 0))
+    if total == len(elements) and pos == list(range(total)):
+        return vrs, total, None
+    return vrs, total, pos
 
 
 def _first_line(e: BaseException) -> str:

@@ -30,7 +30,7 @@ import numpy as np
 from scipy.linalg import logm
 
 from .errors import FMUError
-from .fmu import FMUModel, read_fmu
+from .fmu import FMUModel, _first_line, read_fmu
 from .ipesh import integrals
 
 
@@ -50,7 +50,7 @@ def linearize(path: str | Path, input: str, output: str, disturbance: str | None
               start_values: dict[str, Any] | None = None, states: list[str] | None = None,
               method: str = "auto", amplitude: float = 1e-3, step: float = 0.01, samples: int = 400,
               order: int | None = None, input_scale: float = 1.0, output_scale: float = 1.0,
-              where: str = "") -> Linearization:
+              where: str = "", about: str = "start") -> Linearization:
     """The LTI model of the FMU at ``path`` (see the module docstring); cached per file."""
     path = Path(path)
     where = where or path.name
@@ -58,7 +58,7 @@ def linearize(path: str | Path, input: str, output: str, disturbance: str | None
     st = path.stat()
     key = (str(path.resolve()), st.st_mtime_ns, st.st_size, input, output, disturbance,
            tuple(sorted((k, repr(v)) for k, v in (start_values or {}).items())), tuple(states or ()),
-           method, amplitude, step, samples, order, input_scale, output_scale)
+           method, amplitude, step, samples, order, input_scale, output_scale, about)
     hit = _CACHE.get(key)
     if hit is not None:
         return hit
@@ -68,8 +68,8 @@ def linearize(path: str | Path, input: str, output: str, disturbance: str | None
         if md.modelExchange is None:
             raise FMUError(f"{where}.linearization.method: {path.name} has no model exchange interface "
                            f"(use identification)")
-        A, B, C, D, Bw, names, op = _finite_differences(path, input, output, disturbance, start_values, where)
-        residual, label = 0.0, "model_exchange"
+        A, B, C, D, Bw, names, op, label = _finite_differences(path, input, output, disturbance, start_values, where, about)
+        residual = 0.0
     else:
         if md.coSimulation is None:
             raise FMUError(f"{where}.linearization.method: {path.name} has no co-simulation interface "
@@ -79,7 +79,13 @@ def linearize(path: str | Path, input: str, output: str, disturbance: str | None
     from .models import LTI
 
     B, C, D = B * input_scale, C * output_scale, D * output_scale * input_scale
-    lti = LTI(A, B, C, D, Bw, np.zeros(A.shape[0]))
+    n = A.shape[0]
+    x_op = np.asarray(op.get("x") or np.zeros(n), float).reshape(n) if n else np.zeros(0)
+    f_op = np.asarray(op.get("dx") or np.zeros(n), float).reshape(n) if n else np.zeros(0)
+    u = op.get("u") or [0.0]
+    lti = LTI(A, B, C, D, Bw, np.zeros(n), x_op=x_op, u_op=float(u[0]) / input_scale,
+              w_op=float(u[1]) if disturbance and len(u) > 1 else 0.0, y_op=float((op.get("y") or [0.0])[0]) * output_scale,
+              f_op=f_op)
     result = Linearization(lti, tuple(names), label, float(residual), op)
     _CACHE[key] = result
     return result
@@ -88,59 +94,136 @@ def linearize(path: str | Path, input: str, output: str, disturbance: str | None
 # ------------------------------------------------------------------ model exchange
 
 
-def _finite_differences(path, input, output, disturbance, start_values, where):
+def _finite_differences(path, input, output, disturbance, start_values, where, about="start"):
+    """A, B, C, D (and Bw) at the operating point through the ME interface: the FMU's
+    directional derivatives where it provides them, else central differences.
+
+    Every evaluation sets the states and the inputs afresh before each read, and reads the
+    outputs before the derivatives — the order the FMI standard leaves open and exporters
+    differ on (OpenModelica computes outputs lazily and returns stale ones after a
+    derivative evaluation)."""
     inputs = [input] + ([disturbance] if disturbance else [])
     model = FMUModel(path, inputs, [output], start_values, label=f"{Path(path).stem}-linearize", where=where, kind="ME")
+    name = Path(path).name
     try:
         fmu, md, n = model._slave, model.model_description, model.n_states
         fmi2 = md.fmiVersion.startswith("2")
-        names = [d.variable.derivative.name if d.variable.derivative is not None else f"x[{i + 1}]"
-                 for i, d in enumerate(md.derivatives)][:n]
-        set_u = fmu.setReal if fmi2 else fmu.setFloat64
-        get = fmu.getReal if fmi2 else fmu.getFloat64
+        names = _state_names(md, n)
         get_dx = fmu.getDerivatives if fmi2 else fmu.getContinuousStateDerivatives
-        in_vr = [v.valueReference for v in model.in_vars]
-        out_vr = [v.valueReference for v in model.out_vars]
         xbuf = (np.ctypeslib.ctypes.c_double * max(1, n))()
         dxbuf = (np.ctypeslib.ctypes.c_double * max(1, n))()
         if n:
             fmu.getContinuousStates(xbuf, n)
-        x0 = np.array(xbuf[:n], dtype=float)
-        u0 = np.array(get(in_vr), dtype=float)
+        x_start = np.array(xbuf[:n], dtype=float)
+        u0 = np.array(model.current_inputs(), dtype=float)
 
-        def f(x, u):
+        def put(x, u):
             if n:
                 xbuf[:n] = list(x)
                 fmu.setContinuousStates(xbuf, n)
-            set_u(in_vr, list(u))
+            model._u_raw[:len(u)] = list(u)
+            model._push_inputs()
+
+        def f(x, u):
+            put(x, u)
+            model._pull_outputs()
+            y = np.array(model._y_raw[:1], dtype=float)
+            put(x, u)
             if n:
                 get_dx(dxbuf, n)
-            return np.array(dxbuf[:n], dtype=float), np.array(get(out_vr), dtype=float)
+            return np.array(dxbuf[:n], dtype=float), y
 
+        x0 = x_start if about == "start" else _steady_state(f, x_start, u0, where, name)
         dx0, y0 = f(x0, u0)
-        # central differences: truncation O(δ²), rounding O(ε/δ); δ ~ ε^(1/3) balances them
-        jac_x = np.zeros((n + 1, n))
-        for j in range(n):
-            d = 6e-6 * max(1.0, abs(x0[j]))
-            e = np.zeros(n)
-            e[j] = d
-            (fp, yp), (fm, ym) = f(x0 + e, u0), f(x0 - e, u0)
-            jac_x[:, j] = np.concatenate([fp - fm, yp - ym]) / (2 * d)
-        jac_u = np.zeros((n + 1, len(inputs)))
-        for j in range(len(inputs)):
-            d = 6e-6 * max(1.0, abs(u0[j]))
-            e = np.zeros(len(inputs))
-            e[j] = d
-            (fp, yp), (fm, ym) = f(x0, u0 + e), f(x0, u0 - e)
-            jac_u[:, j] = np.concatenate([fp - fm, yp - ym]) / (2 * d)
-        f(x0, u0)
+        dd = _directional(model, md, n, x0, u0, put) if _provides_dd(md, model) else None
+        if dd is not None:
+            jac_x, jac_u = dd
+            method = "model_exchange (directional derivatives)"
+        else:
+            jac_x, jac_u = _central(f, x0, u0)
+            method = "model_exchange"
+        put(x0, u0)
+    except FMUError:
+        raise
+    except Exception as e:  # an FMI call failed: name the FMU and the call
+        raise FMUError(f"{where}.linearization: {name}: {_first_line(e)}{model._last_log()}") from None
     finally:
         model.close()
     A, C = jac_x[:n], jac_x[n:]
     B, D = jac_u[:n, :1], jac_u[n:, :1]
     Bw = jac_u[:n, 1:2] if disturbance else np.zeros((n, 0))
-    op = {"x": x0.tolist(), "u": u0.tolist(), "y": y0.tolist(), "dx": dx0.tolist()}
-    return A, B, C, D, Bw, names, op
+    op = {"about": about, "x": x0.tolist(), "u": u0.tolist(), "y": y0.tolist(), "dx": dx0.tolist(),
+          "x_start": x_start.tolist()}
+    return A, B, C, D, Bw, names, op, method
+
+
+def _state_names(md, n: int) -> list[str]:
+    names = []
+    for d in md.derivatives:
+        state = d.variable.derivative
+        if state is None:
+            names.append(f"x[{len(names) + 1}]")
+        elif getattr(state, "dimensions", None):  # an FMI 3 array of states: one name per element
+            size = max(1, n - len(md.derivatives) + 1)
+            names += [f"{state.name}[{i + 1}]" for i in range(size)]
+        else:
+            names.append(state.name)
+    return names[:n]
+
+
+def _central(f, x0, u0):
+    """[∂(dx, y)/∂x, ∂(dx, y)/∂u] by central differences: truncation O(δ²), rounding
+    O(ε/δ); δ ~ ε^(1/3) balances them."""
+    n, m = len(x0), len(u0)
+    ny = len(f(x0, u0)[1])
+    jac_x, jac_u = np.zeros((n + ny, n)), np.zeros((n + ny, m))
+    for jac, base, other, first in ((jac_x, x0, u0, True), (jac_u, u0, x0, False)):
+        for j in range(len(base)):
+            d = 6e-6 * max(1.0, abs(base[j]))
+            e = np.zeros(len(base))
+            e[j] = d
+            (fp, yp), (fm, ym) = (f(base + e, other), f(base - e, other)) if first else (f(other, base + e), f(other, base - e))
+            jac[:, j] = np.concatenate([fp - fm, yp - ym]) / (2 * d)
+    return jac_x, jac_u
+
+
+def _provides_dd(md, model) -> bool:
+    """Directional derivatives are used when the FMU declares them and every known and
+    unknown is a scalar variable (array elements would need FMI 3 seeds per element)."""
+    me = md.modelExchange
+    if not getattr(me, "providesDirectionalDerivative", False):
+        return False
+    scalar = all(not getattr(d.variable, "dimensions", None) for d in md.derivatives)
+    return scalar and model._in_pos is None and model._out_pos is None and all(d.variable.derivative is not None for d in md.derivatives)
+
+
+def _directional(model, md, n, x0, u0, put):
+    """The Jacobian from fmi2/fmi3GetDirectionalDerivative, one known at a time."""
+    fmu = model._slave
+    states = [d.variable.derivative.valueReference for d in md.derivatives][:n]
+    derivatives = [d.variable.valueReference for d in md.derivatives][:n]
+    inputs = [v.valueReference for v in model.in_vars]
+    unknowns = derivatives + [v.valueReference for v in model.out_vars[:1]]
+    put(x0, u0)
+    columns = [fmu.getDirectionalDerivative(unknowns, [vr], [1.0]) for vr in states + inputs]
+    J = np.array(columns, dtype=float).T.reshape(len(unknowns), len(states) + len(inputs))
+    return J[:, :n], J[:, n:]
+
+
+def _steady_state(f, x_start, u0, where, name):
+    """x with f(x, u0) = 0 near the FMU's start (scipy's hybrid Powell): the operating point
+    of ``linearization.about: steady``."""
+    from scipy.optimize import root
+
+    if not len(x_start):
+        return x_start
+    sol = root(lambda x: f(x, u0)[0], x_start, method="hybr", options={"xtol": 1e-12})
+    residual = float(np.max(np.abs(f(sol.x, u0)[0])))
+    scale = max(1.0, float(np.max(np.abs(f(x_start, u0)[0]))))
+    if not np.all(np.isfinite(sol.x)) or residual > 1e-8 * scale:
+        raise FMUError(f"{where}.linearization.about: {name} has no steady state near its start for the inputs' start "
+                       f"values (|dx/dt| = {residual:.3g} after the solve: {sol.message}); use about: start")
+    return sol.x
 
 
 # ------------------------------------------------------------------ identification

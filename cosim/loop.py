@@ -189,17 +189,24 @@ class _Port:
         self.lti = lti
         self._cache: dict[float, tuple[list[float], float, float]] = {}
 
-    def at(self, T: float) -> tuple[list[float], float, float]:
+    def at(self, T: float) -> tuple[list[float], float, float, float]:
+        """(C_d row, D_d, D_dw, c): ȳ = C_d x(k) + D_d u + D_dw w + c, where c carries the
+        operating point of a linearized FMU — ȳ = y_op + C_d (x − x_op) + D_d (u − u_op)
+        + D_dw (w − w_op) + C F2 f_op / T — and is 0 for a model about the origin."""
         hit = self._cache.get(T)
         if hit is None:
-            A, B, C, D, Bw = self.lti.A, self.lti.B, self.lti.C, self.lti.D, self.lti.Bw
+            lti = self.lti
+            A, B, C, D, Bw = lti.A, lti.B, lti.C, lti.D, lti.Bw
             _, F1, F2 = self._integrals(A, T)
-            cd = (C[:1] @ F1 / T).ravel().tolist()
+            cd = (C[:1] @ F1 / T).ravel()
             dd = float(D[0, 0] + (C[:1] @ F2 @ B[:, :1] / T)[0, 0])
             ddw = float((C[:1] @ F2 @ Bw[:, :1] / T)[0, 0]) if Bw.shape[1] else 0.0
+            c = 0.0
+            if lti.x_op is not None:
+                c = float(lti.y_op - cd @ lti.x_op - dd * lti.u_op - ddw * lti.w_op + (C[:1] @ F2 @ lti.f_op / T)[0])
             if len(self._cache) > 256:
                 self._cache.clear()
-            hit = self._cache[T] = (cd, dd, ddw)
+            hit = self._cache[T] = (cd.tolist(), dd, ddw, c)
         return hit
 
 
@@ -228,8 +235,8 @@ class WavePlantNode(PlantNode):
         model = self.model
         y = model.y
         w = self.noise.held_value(t, T) if self.has_disturbance else 0.0
-        cd, dp, ddw = self.port.at(T)
-        a_p = ddw * w
+        cd, dp, ddw, c = self.port.at(T)
+        a_p = ddw * w + c
         for i in range(self.n):
             a_p += cd[i] * y[1 + i]
         tau, _, v_p = self.side.step(a_p, dp, None, T)
@@ -265,8 +272,7 @@ class WaveControllerNode(ControllerNode):
         T = self.clock.instant(t)
         model = self.model
         y = model.y
-        cd, d, _ = self.port.at(T)
-        a = 0.0
+        cd, d, _, a = self.port.at(T)
         for i in range(self.n):
             a += cd[i] * y[1 + i]
         e, _, u_c = self.side.step(self.reference(t, self.clock.k), a, d, None, T)

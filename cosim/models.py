@@ -34,7 +34,12 @@ FAULTS = ("fault_time", "fault_kind")  # fault injection of the LTI FMU (see fmu
 
 @dataclass(frozen=True)
 class LTI:
-    """x' = A x + B u + Bw w, y = C x + D u."""
+    """x' = A x + B u + Bw w, y = C x + D u — in deviations from an operating point.
+
+    A linearized FMU holds about (x_op, u_op, y_op), where it moves at f_op = x'(x_op, u_op)
+    (0 at a steady state): x' = f_op + A (x − x_op) + B (u − u_op) + Bw (w − w_op),
+    y = y_op + C (x − x_op) + D (u − u_op), in the loop's units. Built-ins: all zero.
+    """
 
     A: np.ndarray
     B: np.ndarray
@@ -42,6 +47,11 @@ class LTI:
     D: np.ndarray
     Bw: np.ndarray
     x0: np.ndarray
+    x_op: np.ndarray | None = None
+    u_op: float = 0.0
+    w_op: float = 0.0
+    y_op: float = 0.0
+    f_op: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -115,7 +125,7 @@ def resolve(spec: Endpoint, where: str, role: str) -> ResolvedEndpoint:
 def check_variables(path: Path, spec: Endpoint, where: str, disturbance: str | None) -> None:
     """input/output/disturbance/states/parameters exist with the right causality (closest
     names suggested) and the start values fit their variables; FMUError naming the field."""
-    from .fmu import _lookup, check_start_value, read_fmu, REAL_TYPES
+    from .fmu import _lookup, array_shape, check_start_value, element, flat_index, read_fmu, REAL_TYPES
 
     md = read_fmu(path, f"{where}.fmu")
     variables = {v.name: v for v in md.modelVariables}
@@ -123,9 +133,11 @@ def check_variables(path: Path, spec: Endpoint, where: str, disturbance: str | N
     if disturbance:
         wanted.append(("disturbance.input", disturbance, ("input",)))
     wanted += [(f"states.{i}", name, ("local", "output")) for i, name in enumerate(spec.states or [])]
+    structural = {n: v for n, v in spec.parameters.items() if n in variables and variables[n].causality == "structuralParameter"}
     for field, name, causalities in wanted:
         role = "input" if causalities == ("input",) else ("state" if field.startswith("states") else "output")
-        var = _lookup(variables, name, causalities, f"{where}.{field}", role, path.name)
+        var, index = element(variables, name, causalities, f"{where}.{field}", role, path.name)
+        flat_index(index, array_shape(var, variables, structural), name, f"{where}.{field}", path.name)
         if var.type not in REAL_TYPES:
             raise FMUError(f"{where}.{field}: {path.name}: {name!r} is {var.type}, expected a Real variable")
     settable = ("parameter", "structuralParameter", "input")
@@ -133,7 +145,7 @@ def check_variables(path: Path, spec: Endpoint, where: str, disturbance: str | N
         var = variables.get(name)
         if var is None:
             var = _lookup(variables, name, settable, f"{where}.parameters", "parameter", path.name)
-        check_start_value(var, value, f"{where}.parameters.{name}", path.name)
+        check_start_value(var, value, f"{where}.parameters.{name}", path.name, variables, structural)
 
 
 def check_sampling(ep: ResolvedEndpoint, policy: str, where: str) -> None:
@@ -157,7 +169,7 @@ def linear_model(ep: ResolvedEndpoint):
     spec = ep.spec
     o = spec.linearization
     return linearize(ep.path, ep.input, ep.output, ep.disturbance_input, ep.start_values, list(ep.states) or None,
-                     o.method, o.amplitude, o.step, o.samples, o.order, ep.input_scale, ep.output_scale, ep.where)
+                     o.method, o.amplitude, o.step, o.samples, o.order, ep.input_scale, ep.output_scale, ep.where, o.about)
 
 
 def with_linear_model(ep: ResolvedEndpoint, why: str) -> ResolvedEndpoint:
@@ -178,10 +190,6 @@ def with_linear_model(ep: ResolvedEndpoint, why: str) -> ResolvedEndpoint:
     if not lin.states:
         raise ConfigError(f"{what}: {ep.path.name} is co-simulation only and its states are unknown (identified "
                           f"as a black box); name them in {ep.where}.states, or set wave.enabled: false")
-    op = lin.operating_point
-    if any(abs(v) > 1e-9 for v in op["x"] + op["y"]):
-        raise ConfigError(f"{what}: the b block uses the linear model about x = 0, y = 0, but {ep.path.name} starts "
-                          f"at x = {op['x']}, y = {op['y']}; set wave.enabled: false")
     return dataclasses.replace(ep, lti=lin.lti, states=lin.states)
 
 

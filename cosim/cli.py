@@ -6,6 +6,7 @@ Errors the user can fix print one line (``cosim: error: …``) and exit with cod
 from __future__ import annotations
 
 import argparse
+import math
 import signal
 import sys
 import time
@@ -124,11 +125,18 @@ def _utility(args: argparse.Namespace) -> int:
             table["network_model"] = {"default": experiment.adaptation.capacity, **summaries}
         print(json.dumps(table, indent=2))
         return 0
-    for u in us:
+    from .closed_loop import margins
+
+    for i, u in enumerate(us):
         c = concavity(u)
         rows = table[u.name]
         print(f"{u.name}: U = RMS_continuous / RMS_discrete(T); concave in the rate for T in [{c.T_lo:.4g}, {c.T_hi:.4g}] s"
               + (" (its whole domain)" if c.everywhere else ""))
+        if experiment.loops[i].utility is None:
+            m = margins(experiment, i)
+            gm = "inf" if not math.isfinite(m["gain_margin_db"]) else f"{m['gain_margin_db']:.3g} dB at {m['phase_crossover']:.4g} rad/s"
+            print(f"  continuous loop: gain margin {gm}, phase margin {m['phase_margin_deg']:.3g} deg at "
+                  f"{m['gain_crossover']:.4g} rad/s")
         print(f"  {'T [s]':>8} {'rate [bit/s]':>13} {'U':>9} {'dU/dz':>11}")
         for r in rows:
             print(f"  {r['period']:8.4g} {r['rate']:13.6g} {r['utility']:9.6f} {r['derivative']:11.4e}")

@@ -74,8 +74,8 @@ class FMUModel:
         out_el = [element(variables, name, ("output", "local"), where, "output", path.name) for name in outputs]
         in_vars, out_vars = [v for v, _ in in_el], [v for v, _ in out_el]
         for var, role in [(v, "input") for v in in_vars] + [(v, "output") for v in out_vars]:
-            if var.type not in REAL_TYPES:
-                raise FMUError(f"{where}: {path.name}: {role} {var.name!r} is {var.type}, expected a Real variable")
+            if var.type not in SIGNAL_TYPES:
+                raise FMUError(f"{where}: {path.name}: {role} {var.name!r} is {var.type}, expected a Real (FMI 2) or Float64 (FMI 3) variable")
         start_vars = {}
         for name, value in (start_values or {}).items():
             var = _lookup(variables, name, ("parameter", "input", "local", "output", "calculatedParameter",
@@ -501,6 +501,7 @@ class FMUModel:
 
 
 REAL_TYPES = ("Real", "Float64", "Float32")
+SIGNAL_TYPES = ("Real", "Float64")  # a loop's signals travel as doubles (FMI 3 Float32 would need its own buffers)
 
 
 def read_fmu(path: str | Path, where: str = ""):
@@ -531,6 +532,7 @@ def read_fmu(path: str | Path, where: str = ""):
         md = read_model_description(str(path), validate=False)
     except Exception as e:  # fmpy raises many kinds (zip, XML, attributes)
         raise FMUError(f"{where}: {path}: not a readable FMU ({_first_line(e)})") from None
+    _schema_warning(path, where, version)
     kinds = [k for k in (md.coSimulation, md.modelExchange) if k is not None]
     if not kinds:
         what = "scheduled execution only" if getattr(md, "scheduledExecution", None) is not None else "neither co-simulation nor model exchange"
@@ -548,6 +550,29 @@ def read_fmu(path: str | Path, where: str = ""):
         raise FMUError(f"{where}: {path.name} has no binary for this platform ({binary} missing; it has "
                        f"{', '.join(have) or 'no binaries'}); {hint}")
     return md
+
+
+_SCHEMA_CHECKED: set[tuple] = set()
+
+
+def _schema_warning(path: Path, where: str, version: str) -> None:
+    """One warning line, once per file and process, when the model description breaks the
+    FMI schema but loads (Dymola 2023x's FMI 3 annotations): the FMU runs as it is."""
+    st = path.stat()
+    key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
+    if key in _SCHEMA_CHECKED:
+        return
+    _SCHEMA_CHECKED.add(key)
+    try:
+        read_model_description(str(path), validate=True)
+    except Exception as e:
+        lines = [l.strip(" -") for l in str(e).splitlines() if l.strip(" -")]
+        first = lines[1] if len(lines) > 1 else (lines[0] if lines else type(e).__name__)
+        more = f" and {len(lines) - 2} more" if len(lines) > 2 else ""
+        import sys
+
+        print(f"cosim: warning: {where}: {path.name}: modelDescription.xml does not follow the FMI {version} schema "
+              f"({first}{more}); loaded without validation", file=sys.stderr)
 
 
 MAX_UNCOMPRESSED = 1 << 30  # bytes: an FMU larger than 1 GiB unpacked is refused (zip bomb)
@@ -674,9 +699,11 @@ def _lookup(variables: dict, name: str, causalities: tuple[str, ...], where: str
             hint = f"it is a {var.causality}"
         elif close:
             hint = "did you mean " + " or ".join(repr(c) for c in close) + "?"
+        elif not candidates:
+            hint = f"it has no {'/'.join(causalities)} variables at all"
         else:
             shown = ", ".join(candidates[:12]) + (" ..." if len(candidates) > 12 else "")
-            hint = f"its {'/'.join(causalities)} variables are: {shown or 'none'}"
+            hint = f"its {'/'.join(causalities)} variables are: {shown}"
         raise FMUError(f"{where}: {fmu} has no {role} variable {name!r} ({hint})")
     return var
 

@@ -125,7 +125,7 @@ def resolve(spec: Endpoint, where: str, role: str) -> ResolvedEndpoint:
 def check_variables(path: Path, spec: Endpoint, where: str, disturbance: str | None) -> None:
     """input/output/disturbance/states/parameters exist with the right causality (closest
     names suggested) and the start values fit their variables; FMUError naming the field."""
-    from .fmu import _lookup, array_shape, check_start_value, element, flat_index, read_fmu, REAL_TYPES
+    from .fmu import SIGNAL_TYPES, _lookup, array_shape, check_start_value, element, flat_index, read_fmu
 
     md = read_fmu(path, f"{where}.fmu")
     variables = {v.name: v for v in md.modelVariables}
@@ -138,8 +138,8 @@ def check_variables(path: Path, spec: Endpoint, where: str, disturbance: str | N
         role = "input" if causalities == ("input",) else ("state" if field.startswith("states") else "output")
         var, index = element(variables, name, causalities, f"{where}.{field}", role, path.name)
         flat_index(index, array_shape(var, variables, structural), name, f"{where}.{field}", path.name)
-        if var.type not in REAL_TYPES:
-            raise FMUError(f"{where}.{field}: {path.name}: {name!r} is {var.type}, expected a Real variable")
+        if var.type not in SIGNAL_TYPES:
+            raise FMUError(f"{where}.{field}: {path.name}: {name!r} is {var.type}, expected a Real (FMI 2) or Float64 (FMI 3) variable")
     settable = ("parameter", "structuralParameter", "input")
     for name, value in spec.parameters.items():
         var = variables.get(name)
@@ -187,6 +187,9 @@ def with_linear_model(ep: ResolvedEndpoint, why: str) -> ResolvedEndpoint:
         lin = linear_model(ep)
     except CosimError as e:
         raise ConfigError(f"{what}, and its linearization failed: {e}") from None
+    if not lin.states and lin.method.startswith("model_exchange"):
+        raise ConfigError(f"{ep.where}.fmu: {ep.path.name} has no continuous states (its output follows its input "
+                          f"directly): a sampled loop needs a plant with dynamics")
     if not lin.states:
         raise ConfigError(f"{what}: {ep.path.name} is co-simulation only and its states are unknown (identified "
                           f"as a black box); name them in {ep.where}.states, or set wave.enabled: false")

@@ -157,8 +157,8 @@ def report_markdown(report: dict[str, Any]) -> str:
 
 
 def write_report(report: dict[str, Any], records: list[LoopRecord], out: Path, plots: bool = True) -> None:
-    (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
-    (out / "report.md").write_text(report_markdown(report))
+    (out / "report.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
+    (out / "report.md").write_text(report_markdown(report), encoding="utf-8")
     if plots and any(rec.t for rec in records):
         write_plots(records, out)
 

@@ -42,7 +42,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 from scipy.interpolate import CubicHermiteSpline
-from scipy.linalg import solve_continuous_lyapunov, solve_discrete_lyapunov
+from scipy.linalg import expm, null_space
 from scipy.optimize import brentq
 
 from .errors import ConfigError, CosimError
@@ -50,36 +50,21 @@ from .errors import ConfigError, CosimError
 PACKET_BITS = 8 * 260  # the paper's 260-byte packets
 
 
-_PADE13 = (64764752532480000.0, 32382376266240000.0, 7771770303897600.0, 1187353796428800.0,
-           129060195264000.0, 10559470521600.0, 670442572800.0, 33522128640.0, 1323241920.0,
-           40840800.0, 960960.0, 16380.0, 182.0, 1.0)
-
-
-def _expm(M: np.ndarray) -> np.ndarray:
-    """e^M by scaling and squaring with the [13/13] Padé approximant (Higham 2005), numpy
-    only: scipy's expm goes through scipy's own OpenBLAS, whose idle threads, on a loaded
-    machine, make a 3×3 exponential cost ~1 ms instead of ~30 µs."""
-    norm = np.linalg.norm(M, 1)
-    s = max(0, math.ceil(math.log2(norm / 5.371920351148152))) if norm > 0 else 0
-    A, b, I = M / 2.0**s, _PADE13, np.eye(M.shape[0])
-    A2 = A @ A
-    A4 = A2 @ A2
-    A6 = A4 @ A2
-    U = A @ (A6 @ (b[13] * A6 + b[11] * A4 + b[9] * A2) + b[7] * A6 + b[5] * A4 + b[3] * A2 + b[1] * I)
-    V = A6 @ (b[12] * A6 + b[10] * A4 + b[8] * A2) + b[6] * A6 + b[4] * A4 + b[2] * A2 + b[0] * I
-    E = np.linalg.solve(V - U, V + U)
-    for _ in range(s):
-        E = E @ E
-    return E
-
-
 def integrals(A: np.ndarray, T: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(e^{AT}, F1, F2) as :func:`cosim.ipesh.integrals` (same block matrix), by :func:`_expm`."""
+    """(e^{AT}, F1, F2) as :func:`cosim.ipesh.integrals` (same block matrix), uncached."""
     n = A.shape[0]
     M = np.zeros((3 * n, 3 * n))
     M[:n, :n], M[:n, n:2 * n], M[n:2 * n, 2 * n:] = A * T, np.eye(n) * T, np.eye(n) * T
-    E = _expm(M)
+    E = expm(M)
     return E[:n, :n], E[:n, n:2 * n], E[:n, 2 * n:]
+
+
+def one_blas_thread():
+    """A context with one BLAS thread: the utility's matrices are 2×2 … 10×10, and idle
+    OpenBLAS threads on a loaded machine make each product ~30× slower (threadpoolctl)."""
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(limits=1, user_api="blas")
 
 
 def _mat(m) -> np.ndarray:
@@ -103,14 +88,33 @@ def _system(sys, plant: bool) -> tuple[np.ndarray, ...]:
 
 
 class _SampledLoop:
-    """The exact computations: the continuous loop and the sampled-data loop at any T."""
+    """The exact computations: the continuous loop and the sampled-data loop at any T.
+
+    The loop is built and checked with python-control: plant and controller as
+    ``control.StateSpace``, the closed loop (r, w) → (y, e) by ``control.interconnect``
+    (states: plant, then controller), its stability, Lyapunov equations and margins.
+    Before the stability check and the Lyapunov equations the loop is reduced to the part
+    the measured output sees and the noise reaches — an unobservable position behind a
+    velocity output, or a plant zero that cancels the controller's integrator, adds a
+    closed-loop pole at 0 that no output shows, and must not make a stable loop unstable.
+    The reductions are by subspaces that hold for every T (the unobservable subspace and
+    the noise-reachable one, each checked invariant under the sampled loop), so that the
+    sampled loop's closed-form T-derivatives hold in the reduced coordinates too.
+    """
 
     def __init__(self, plant, controller, Q=1.0, output: int = 0, state: int | None = None,
                  noise: str = "continuous") -> None:
+        import control as ct
+
         Ap, Bp, Cp, Dp, Bw = _system(plant, True)
         Ac, Bc, Cc, Dc = _system(controller, False)
         if np.any(Dp != 0):
-            raise ValueError("the plant must be strictly proper (D_p = 0): y(t_k) = C_p x_p(k)")
+            raise ValueError(f"the plant must be strictly proper (D_p = 0): y(t_k) = C_p x_p(k), but its output follows its "
+                             f"input directly (D_p = {float(Dp.flat[0]):.4g}): choose an output the input reaches through "
+                             f"the plant's dynamics")
+        if not Ap.size or not np.any(np.abs(_markov(Ap, Bp[:, :1], Cp[:1])) > 1e-12 * max(1.0, float(np.abs(Ap).max(initial=0)))):
+            raise ValueError("the plant's output does not depend on its input (the transfer function u → y is 0): "
+                             "choose an input that drives the output")
         if Cp.shape[0] != Bc.shape[1] or Cc.shape[0] != Bp.shape[1]:
             raise ValueError(f"plant ({Bp.shape[1]} in, {Cp.shape[0]} out) and controller "
                              f"({Bc.shape[1]} in, {Cc.shape[0]} out) do not close a loop")
@@ -129,18 +133,85 @@ class _SampledLoop:
             self.c[: self.np] = Cp[output]
         else:
             self.c[state] = 1.0
-        self.Acl = np.block([[Ap - Bp @ Dc @ Cp, Bp @ Cc], [-Bc @ Cp, Ac]])
-        if np.max(np.linalg.eigvals(self.Acl).real) >= 0:
-            raise ValueError("the continuous closed loop is not asymptotically stable")
+        nu, nw, ny = Bp.shape[1], Bw.shape[1], Cp.shape[0]
+        self.plant = ct.ss(Ap, np.hstack([Bp, Bw]), Cp, np.zeros((ny, nu + nw)),
+                           inputs=[f"u{i}" for i in range(nu)] + [f"w{i}" for i in range(nw)],
+                           outputs=[f"y{i}" for i in range(ny)], name="plant")
+        self.controller = ct.ss(Ac, Bc, Cc, Dc, inputs=[f"e{i}" for i in range(ny)],
+                                outputs=[f"u{i}" for i in range(nu)], name="controller")
+        error = [ct.summing_junction(inputs=[f"r{i}", f"-y{i}"], outputs=f"e{i}", name=f"error{i}") for i in range(ny)]
+        self.closed = ct.interconnect([self.plant, self.controller, *error],
+                                      inplist=[f"r{i}" for i in range(ny)] + [f"w{i}" for i in range(nw)],
+                                      outlist=[f"y{i}" for i in range(ny)] + [f"e{i}" for i in range(ny)])
+        self.Acl = np.asarray(self.closed.A)
+        Bwcl = np.asarray(self.closed.B)[:, ny:]
+        self._reduce(Bwcl)
+        Ar = self.W.T @ self.Acl @ self.W
+        poles = np.linalg.eigvals(Ar) if Ar.size else np.zeros(0)
+        self._Bwr = self.W.T @ Bwcl
+        if poles.size and np.max(poles.real) >= 0:
+            what = "the continuous closed loop is not asymptotically stable"
+            minimal = ct.minreal(ct.ss(Ar, self._Bwr, (self.c @ self.W)[None, :], 0), verbose=False)
+            if not minimal.nstates or np.max(np.linalg.eigvals(np.asarray(minimal.A)).real) < 0:
+                what += (" in the part the noise and the output reach (its minimal realization is stable: an unstable "
+                         "mode cancels between plant and controller, which the sampled loop does not keep)")
+            raise ValueError(self.instability(what))
+
+    def _reduce(self, Bwcl) -> None:
+        """W: an orthonormal basis of the coordinates kept (the quotient by the unobservable
+        subspace of (A_cl, c), then the noise-reachable part of what is left), each used
+        only if the sampled loop leaves it invariant at three sampling times."""
+        import control as ct
+
+        n = self.Acl.shape[0]
+        W = np.eye(n)
+        probe = [self._phi_full(T) for T in (1e-3, 1e-2, 1e-1)]
+        N = null_space(ct.obsv(self.Acl, self.c[None, :]), rcond=1e-10)
+        if N.shape[1] and all(_invariant(F, N) for F in probe):
+            W = null_space(N.T)  # the quotient: N is invariant and unseen, the rest is autonomous
+        A_q = W.T @ self.Acl @ W
+        R = _orth(ct.ctrb(A_q, W.T @ Bwcl)) if W.shape[1] else W[:, :0]
+        if 0 < R.shape[1] < W.shape[1] and all(_invariant(W.T @ F @ W, R) for F in probe):
+            W = W @ R  # the noise never leaves R: the rest carries no variance
+        self.W = W
+
+    def instability(self, what: str) -> str:
+        """``what`` with the closed-loop poles and the continuous loop's margins."""
+        poles = np.linalg.eigvals(self.Acl)
+        text = ", ".join(f"{p.real:.4g}{p.imag:+.4g}j" if abs(p.imag) > 1e-12 else f"{p.real:.4g}" for p in poles)
+        gm, pm, wg, wp = self.margins()
+        return (f"{what} (closed-loop poles {text}; gain margin {_db(gm)}, phase margin {pm:.3g} deg): "
+                f"give the controller gains that stabilise this plant (controller.parameters)")
+
+    def margins(self) -> tuple[float, float, float, float]:
+        """(gain margin [abs], phase margin [deg], phase crossover, gain crossover [rad/s]) of
+        the continuous loop L = C(s) P(s), from python-control (inf: no crossing)."""
+        import control as ct
+
+        L = self.controller * self.plant[:, : self.Bp.shape[1]]
+        gm, pm, _, wpc, wgc, _ = ct.stability_margins(L)
+        return float(gm), float(pm), float(wpc), float(wgc)
 
     def continuous_rms(self) -> float:
-        """sqrt(c P cᵀ), A_cl P + P A_clᵀ + B_wcl Q B_wclᵀ = 0 (eq. 10, transpose fixed)."""
-        W = np.zeros_like(self.Acl)
-        W[: self.np, : self.np] = self.M
-        P = solve_continuous_lyapunov(self.Acl, -W)
-        return math.sqrt(self.c @ P @ self.c)
+        """sqrt(c P cᵀ), A_cl P + P A_clᵀ + B_wcl Q B_wclᵀ = 0 (eq. 10, transpose fixed), in
+        the reduced coordinates (python-control's Lyapunov solver)."""
+        import control as ct
+
+        cr = self.c @ self.W
+        if not cr.size:
+            return 0.0
+        P = ct.lyap(self.W.T @ self.Acl @ self.W, _sym(self._Bwr @ self.Q @ self._Bwr.T))
+        return math.sqrt(float(cr @ P @ cr))
+
+    def _phi_full(self, T: float) -> np.ndarray:
+        W, self.W = getattr(self, "W", None), None
+        try:
+            return self._matrices(T, 0, noise=False)[0][0]
+        finally:
+            self.W = W
 
     def phi(self, T: float) -> np.ndarray:
+        """Φ_cl at T in the reduced coordinates."""
         return self._matrices(T, 0, noise=False)[0][0]
 
     def spectral_radius(self, T: float) -> float:
@@ -169,9 +240,12 @@ class _SampledLoop:
             GC = sum(b * Gp[j] @ Cd[k - j] for j, b in enumerate(binom[k]))
             Phi.append(np.block([[Php[k] - GD @ Cp, GC], [-Gc[k] @ Cp, Phc[k]]]))
         for k, q in enumerate(self._plant_noise(T, Ep, F1p)[: order + 1] if noise else []):
-            W = np.zeros_like(Phi[0])
-            W[: self.np, : self.np] = q
-            Qd.append(W)
+            S = np.zeros_like(Phi[0])
+            S[: self.np, : self.np] = q
+            Qd.append(S)
+        W = self.W
+        if W is not None and W.shape[0] != W.shape[1]:
+            Phi, Qd = [W.T @ F @ W for F in Phi], [W.T @ S @ W for S in Qd]
         return Phi, Qd
 
     def _plant_noise(self, T, Ep, F1p):
@@ -181,7 +255,7 @@ class _SampledLoop:
             n = self.np  # Van Loan: expm([[−A, M], [0, Aᵀ]] T) = [[·, G12], [0, G22]], Q_d = G22ᵀ G12
             V = np.zeros((2 * n, 2 * n))
             V[:n, :n], V[:n, n:], V[n:, n:] = -Ap, M, Ap.T
-            E = _expm(V * T)
+            E = expm(V * T)
             Qd = E[n:, n:].T @ E[:n, n:]
             d1 = Ep @ M @ Ep.T  # the integrand at s = T
             return [(Qd + Qd.T) / 2, d1, Ap @ d1 + d1 @ Ap.T]
@@ -196,18 +270,22 @@ class _SampledLoop:
         """[v, dv/dT, d²v/dT²] (up to ``order``), v = c P cᵀ of eq. 12; inf if unstable."""
         Phi, Qd = self._matrices(T, order)
         F = Phi[0]
+        c = self.c @ self.W
+        if not F.size:
+            return [0.0] * (order + 1)
         if np.max(np.abs(np.linalg.eigvals(F))) >= 1.0:
             return [math.inf] + [math.nan] * order
-        P = [solve_discrete_lyapunov(F, Qd[0])]
+        import control as ct
+
+        P = [ct.dlyap(F, _sym(Qd[0]))]
         if order >= 1:  # differentiate P = Φ P Φᵀ + Q_d: same equation, new right-hand side
             F1 = Phi[1]
             R1 = F1 @ P[0] @ F.T
-            P.append(solve_discrete_lyapunov(F, R1 + R1.T + Qd[1]))
+            P.append(ct.dlyap(F, _sym(R1 + R1.T + Qd[1])))
         if order >= 2:
             F2 = Phi[2]
             R2 = F2 @ P[0] @ F.T + F1 @ P[0] @ F1.T + 2 * F1 @ P[1] @ F.T
-            P.append(solve_discrete_lyapunov(F, R2 + R2.T + Qd[2]))
-        c = self.c
+            P.append(ct.dlyap(F, _sym(R2 + R2.T + Qd[2])))
         return [float(c @ p @ c) for p in P]
 
     def utility_s(self, T: float, rc: float) -> tuple[float, float, float]:
@@ -260,6 +338,10 @@ class LoopUtility:
                  noise: str = "continuous", stability_margin: float = 0.05, name: str = "") -> None:
         if not 0 < T_min < T_max:
             raise ValueError(f"need 0 < T_min < T_max, got {T_min}, {T_max}")
+        with one_blas_thread():
+            self._build(plant, controller, Q, packet_bits, T_min, T_max, n_grid, output, state, noise, stability_margin, name)
+
+    def _build(self, plant, controller, Q, packet_bits, T_min, T_max, n_grid, output, state, noise, stability_margin, name) -> None:
         self.name = name
         self.packet_bits = float(packet_bits)
         self.loop = _SampledLoop(plant, controller, Q, output, state, noise)
@@ -382,6 +464,36 @@ class LoopUtility:
     def rms_discrete(self, T: float) -> float:
         """RMS at the sampling instants of the sampled-data loop (eq. 12); inf if unstable."""
         return math.sqrt(self.loop.variance(T)[0])
+
+
+def _markov(A, B, C) -> np.ndarray:
+    """The Markov parameters C Aᵏ B, k < n: all 0 iff the transfer function is 0."""
+    out, M = [], B
+    for _ in range(A.shape[0]):
+        out.append(C @ M)
+        M = A @ M
+    return np.concatenate(out) if out else np.zeros(0)
+
+
+def _sym(M: np.ndarray) -> np.ndarray:
+    """M's symmetric part: python-control refuses a covariance off symmetry by rounding."""
+    return (M + M.T) / 2
+
+
+def _invariant(F: np.ndarray, V: np.ndarray, tol: float = 1e-9) -> bool:
+    """F maps span(V) (orthonormal columns) into itself."""
+    FV = F @ V
+    return float(np.linalg.norm(FV - V @ (V.T @ FV))) <= tol * max(1.0, float(np.linalg.norm(F)))
+
+
+def _orth(M: np.ndarray, rcond: float = 1e-10) -> np.ndarray:
+    """An orthonormal basis of the range of M (SVD; columns below rcond·σ_max dropped)."""
+    U, sv, _ = np.linalg.svd(M, full_matrices=False)
+    return U[:, : int(np.sum(sv > rcond * (sv[0] if sv.size else 0.0)))] if sv.size and sv[0] > 0 else U[:, :0]
+
+
+def _db(gm: float) -> str:
+    return "inf" if not math.isfinite(gm) else f"{20 * math.log10(gm):.3g} dB" if gm > 0 else "none"
 
 
 def _longest_run(mask) -> tuple[int, int]:

@@ -132,9 +132,13 @@ class FMUModel:
             self._apply_start_values(start_vars)
             self._slave.enterInitializationMode()
             self._slave.exitInitializationMode()
-        except Exception as e:
+        except FMUError as e:
             self.close()
-            raise FMUError(f"{where}: {path.name} failed to initialise: {_first_line(e)}{self._last_log()}") from None
+            raise FMUError(f"{where}: {path.name}: {str(e).removeprefix(self.label + ': ')}") from None
+        except Exception as e:
+            message = f"{where}: {path.name} failed to initialise: {_first_line(e)}{self._last_log()}"  # before close() logs more
+            self.close()
+            raise FMUError(message) from None
 
         self._arrays(in_vars, out_vars)
         dll, c = self._slave.dll, self._slave.component
@@ -243,9 +247,13 @@ class FMUModel:
             fmu.exitInitializationMode()
             self._event_iteration(0.0)
             fmu.enterContinuousTimeMode()
-        except Exception as e:
+        except FMUError as e:
             self.close()
-            raise FMUError(f"{where}: {path.name} failed to initialise: {_first_line(e)}{self._last_log()}") from None
+            raise FMUError(f"{where}: {path.name}: {str(e).removeprefix(self.label + ': ')}") from None
+        except Exception as e:
+            message = f"{where}: {path.name} failed to initialise: {_first_line(e)}{self._last_log()}"  # before close() logs more
+            self.close()
+            raise FMUError(message) from None
         self._arrays(in_vars, out_vars)
         self._set = fmu.setReal if fmi2 else fmu.setFloat64
         self._get = fmu.getReal if fmi2 else fmu.getFloat64
@@ -434,8 +442,13 @@ class FMUModel:
                 names = ", ".join(v.name for v in structural)
                 raise FMUError(f"{self.label}: structural parameter(s) {names}: the FMU refused configuration mode "
                                f"({_first_line(e)}{self._last_log()}); leave them at their start values") from None
-            self._set_values(structural)
-            s.exitConfigurationMode()
+            try:
+                self._set_values(structural)
+                s.exitConfigurationMode()
+            except Exception as e:
+                names = ", ".join(v.name for v in structural)
+                raise FMUError(f"{self.label}: structural parameter(s) {names}: the FMU refused them in configuration "
+                               f"mode ({_first_line(e)}{self._last_log()}); leave them at their start values") from None
         self._set_values({v: x for v, x in start_vars.items() if v not in structural})
 
     def _set_values(self, start_vars: dict) -> None:

@@ -135,7 +135,7 @@ def _finite_differences(path, input, output, disturbance, start_values, where, a
 
         x0 = x_start if about == "start" else _steady_state(f, x_start, u0, where, name)
         dx0, y0 = f(x0, u0)
-        dd = _directional(model, md, n, x0, u0, put) if _provides_dd(md, model) else None
+        dd = _directional(model, md, n, x0, u0, put) if _provides_dd(md, model, path) else None
         if dd is not None:
             jac_x, jac_u = dd
             method = "model_exchange (directional derivatives)"
@@ -187,11 +187,23 @@ def _central(f, x0, u0):
     return jac_x, jac_u
 
 
-def _provides_dd(md, model) -> bool:
+def _provides_dd(md, model, path) -> bool:
     """Directional derivatives are used when the FMU declares them and every known and
-    unknown is a scalar variable (array elements would need FMI 3 seeds per element)."""
+    unknown is a scalar variable (array elements would need FMI 3 seeds per element).
+
+    FMI 3 spells the flag ``providesDirectionalDerivatives``; fmpy reads only FMI 2's
+    singular name, so the FMI 3 flag is read from the model description itself."""
     me = md.modelExchange
-    if not getattr(me, "providesDirectionalDerivative", False):
+    declared = bool(getattr(me, "providesDirectionalDerivative", False))
+    if not declared and not md.fmiVersion.startswith("2"):
+        import zipfile
+        from xml.etree import ElementTree
+
+        with zipfile.ZipFile(path) as archive:
+            root = ElementTree.fromstring(archive.read("modelDescription.xml"))
+        node = root.find("ModelExchange")
+        declared = node is not None and node.get("providesDirectionalDerivatives") == "true"
+    if not declared:
         return False
     scalar = all(not getattr(d.variable, "dimensions", None) for d in md.derivatives)
     return scalar and model._in_pos is None and model._out_pos is None and all(d.variable.derivative is not None for d in md.derivatives)

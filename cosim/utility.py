@@ -87,6 +87,14 @@ def _system(sys, plant: bool) -> tuple[np.ndarray, ...]:
     return A, B, C, D, _mat(Bw).reshape(A.shape[0], -1)
 
 
+class LoopError(ValueError):
+    """A loop that cannot be closed as given; ``field`` is the endpoint field to change."""
+
+    def __init__(self, field: str, message: str) -> None:
+        super().__init__(message)
+        self.field = field
+
+
 class _SampledLoop:
     """The exact computations: the continuous loop and the sampled-data loop at any T.
 
@@ -109,12 +117,12 @@ class _SampledLoop:
         Ap, Bp, Cp, Dp, Bw = _system(plant, True)
         Ac, Bc, Cc, Dc = _system(controller, False)
         if np.any(Dp != 0):
-            raise ValueError(f"the plant must be strictly proper (D_p = 0): y(t_k) = C_p x_p(k), but its output follows its "
+            raise LoopError("plant.output", f"the plant must be strictly proper (D_p = 0): y(t_k) = C_p x_p(k), but its output follows its "
                              f"input directly (D_p = {float(Dp.flat[0]):.4g}): choose an output the input reaches through "
                              f"the plant's dynamics")
         if not Ap.size or not np.any(np.abs(_markov(Ap, Bp[:, :1], Cp[:1])) > 1e-12 * max(1.0, float(np.abs(Ap).max(initial=0)))):
-            raise ValueError("the plant's output does not depend on its input (the transfer function u → y is 0): "
-                             "choose an input that drives the output")
+            raise LoopError("plant.input", "the plant's output does not depend on its input (the transfer function u → y is 0): "
+                            "choose an input that drives the output")
         if Cp.shape[0] != Bc.shape[1] or Cc.shape[0] != Bp.shape[1]:
             raise ValueError(f"plant ({Bp.shape[1]} in, {Cp.shape[0]} out) and controller "
                              f"({Bc.shape[1]} in, {Cc.shape[0]} out) do not close a loop")
@@ -155,7 +163,7 @@ class _SampledLoop:
             if not minimal.nstates or np.max(np.linalg.eigvals(np.asarray(minimal.A)).real) < 0:
                 what += (" in the part the noise and the output reach (its minimal realization is stable: an unstable "
                          "mode cancels between plant and controller, which the sampled loop does not keep)")
-            raise ValueError(self.instability(what))
+            raise LoopError("controller.parameters", self.instability(what))
 
     def _reduce(self, Bwcl) -> None:
         """W: an orthonormal basis of the coordinates kept (the quotient by the unobservable
@@ -592,6 +600,8 @@ def loop_utility(experiment, i: int, **options: Any):
     Q = d.psd if d is not None and d.psd > 0 else 1.0
     try:
         return LoopUtility(plant, controller, Q, name=loop.name, **options)
+    except LoopError as e:
+        raise ConfigError(f"{where}.{e.field}: utility function: {e}") from None
     except ValueError as e:
         raise ConfigError(f"{where}: utility function: {e}") from None
 

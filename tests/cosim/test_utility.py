@@ -333,3 +333,39 @@ def test_cosim_utility_cli_emits_the_table_as_json(tmp_path):
     rows = table["loop2"]
     assert [r["period"] for r in rows] == [0.0125, 0.05] and rows[0]["rate"] == 2080 / 0.0125
     assert rows[1]["utility"] < rows[0]["utility"] < 1 and rows[0]["derivative"] < rows[1]["derivative"]
+
+
+# U(T) and U'(z) of the paper's loop from the implementation before python-control
+# (scipy's Lyapunov solvers and a hand-written Padé exponential), `cosim utility --json`.
+BEFORE = {0.002: (0.9966431967277447, 3.227846151437269e-09), 0.005: (0.9916074011153106, 2.017689517067962e-08),
+          0.0087: (0.9853955958214693, 6.109841811597688e-08), 0.0125: (0.9790147444183338, 1.2615144289245508e-07),
+          0.02: (0.9664174209608336, 3.2306968368470513e-07), 0.05: (0.9159776075819024, 2.0225565176878433e-06),
+          0.1: (0.8316998362888666, 8.118396073798724e-06)}
+
+
+def test_the_paper_loop_is_unchanged_through_python_control(paper):
+    for T, (U, dU) in BEFORE.items():
+        z = paper.rate(T)
+        assert paper.U(z) == pytest.approx(U, rel=1e-9) and paper.dU(z) == pytest.approx(dU, rel=1e-9)
+
+
+def test_an_unobservable_position_does_not_make_a_stable_loop_unstable():
+    """The joint as a free mass with its position as a state: x = (θ, ω), θ' = ω,
+    ω' = Cp (u + w), y = ω. θ is never seen (a closed-loop pole at 0 the output does not
+    show): the loop is the paper's — same transfer functions u → y and w → y — and so is U."""
+    mass = ([[0.0, 1.0], [0.0, 0.0]], [[0.0], [Cp]], [[0.0, 1.0]], [[0.0]], [[0.0], [Cp]])
+    u = LoopUtility(mass, PI)
+    for T in PERIODS:
+        z = u.rate(T)
+        assert u.exact(z)[0] == pytest.approx(utility(PLANT, PI, T), rel=1e-9)
+    assert u.T_stab == pytest.approx(LoopUtility(PLANT, PI).T_stab, rel=1e-9)
+
+
+def test_a_plant_zero_on_the_integrator_is_reduced_and_an_unstable_loop_is_named():
+    """A spring-mass plant with velocity output has a zero at s = 0 that cancels the PI's
+    integrator: the closed loop has a pole at 0 the error never shows, and U exists. A
+    controller of the wrong sign is refused with the poles and margins in the message."""
+    spring = ([[0.0, 1.0], [-10.0, 0.0]], [[0.0], [1.0]], [[0.0, 1.0]], [[0.0]])
+    assert 0 < utility(spring, PI, 0.01) < 1
+    with pytest.raises(ValueError, match=r"closed-loop poles .*phase margin"):
+        LoopUtility(spring, ([[0.0]], [[1.0]], [[-32.1]], [[-8.2]]))

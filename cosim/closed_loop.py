@@ -124,3 +124,21 @@ def margins(experiment, i: int) -> dict[str, float]:
     db = 20 * math.log10(gm) if math.isfinite(gm) and gm > 0 else math.inf
     return {"gain_margin_db": float(db), "phase_margin_deg": float(pm), "phase_crossover": float(wpc),
             "gain_crossover": float(wgc), "poles": [complex(z) for z in poles]}
+
+
+def check_stable(plant_ep, controller_ep, where: str) -> None:
+    """Refuse, before the run, a loop whose continuous closed loop is unstable in the part
+    the output sees (the poles and margins in the message), when both models are known."""
+    from .utility import LoopError, _SampledLoop
+
+    p, c = plant_ep.lti, controller_ep.lti
+    if p is None or c is None or np.any(p.D[:1, :1] != 0):
+        return
+    try:
+        _SampledLoop((p.A, p.B[:, :1], p.C[:1], p.D[:1, :1], p.Bw[:, :1] if p.Bw.shape[1] else None),
+                     (c.A, c.B[:, :1], c.C[:1], c.D[:1, :1]))
+    except LoopError as e:
+        if e.field == "controller.parameters":
+            raise ConfigError(f"{where}.{e.field}: {e}") from None
+    except ValueError:
+        pass  # what only the utility needs is checked where it is used

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import ctypes
 import difflib
+import locale
 import math
 import os
 import shutil
@@ -97,6 +98,7 @@ class FMUModel:
         self._log: list[str] = []
         self._tmpdir = tempfile.mkdtemp(prefix="cosim-fmu-")
         cwd = os.getcwd()
+        ctype = locale.setlocale(locale.LC_CTYPE)
         try:  # the folder goes with any failure from here on (close() removes it)
             try:
                 extract_archive(path, infos, self._tmpdir)
@@ -113,6 +115,11 @@ class FMUModel:
             os.chdir(cwd)  # fmpy leaves the process in binaries/<platform> when the library fails to load
             self.close()
             raise
+        finally:
+            # Dymola's FMUs call setlocale(LC_ALL, "C") when instantiated; the character
+            # type is Python's default file encoding: put it back (numbers stay "C")
+            if locale.setlocale(locale.LC_CTYPE) != ctype:
+                locale.setlocale(locale.LC_CTYPE, ctype)
 
     def _init_co_simulation(self, md, path, where, start_vars, in_vars, out_vars) -> None:
         identifier = md.coSimulation.modelIdentifier
@@ -120,7 +127,7 @@ class FMUModel:
             if md.fmiVersion.startswith("2"):
                 self._slave = FMU2Slave(guid=md.guid, unzipDirectory=self._tmpdir, modelIdentifier=identifier, instanceName=self.label)
                 self._instantiate2()
-                self._slave.setupExperiment(startTime=0.0)
+                self._slave.setupExperiment(tolerance=_tolerance(md), startTime=0.0)
             else:
                 self._slave = FMU3Slave(guid=md.guid, unzipDirectory=self._tmpdir, modelIdentifier=identifier, instanceName=self.label)
                 self._slave.instantiate(logMessage=self._log_fmi3)
@@ -130,7 +137,7 @@ class FMUModel:
         self._loaded = True
         try:
             self._apply_start_values(start_vars)
-            self._slave.enterInitializationMode()
+            self._enter_initialization(md)
             self._slave.exitInitializationMode()
         except FMUError as e:
             self.close()
@@ -158,6 +165,15 @@ class FMUModel:
         self._check(self._get(c, self._out_vr, self._out_nvr, self._out_buf, *self._n_values(self._out_nval)), "get outputs", 0.0)
         self._gather_outputs()
         self._raw_step = self._bind_step()
+
+    def _enter_initialization(self, md) -> None:
+        """Initialization mode as the standard sets it up: start time 0, the exporter's
+        default tolerance where it gives one (FMI 3 takes them here, FMI 2 in
+        setupExperiment); no stop time, since a last sampling step may end past the run."""
+        if md.fmiVersion.startswith("2"):
+            self._slave.enterInitializationMode()
+        else:
+            self._slave.enterInitializationMode(tolerance=_tolerance(md), startTime=0.0)
 
     def _instantiate2(self) -> None:
         # Our own logger, without fmpy's addLoggerProxy: the proxy has one process-wide
@@ -232,7 +248,7 @@ class FMUModel:
             if fmi2:
                 self._slave = FMU2Model(guid=md.guid, unzipDirectory=self._tmpdir, modelIdentifier=identifier, instanceName=self.label)
                 self._instantiate2()
-                self._slave.setupExperiment(startTime=0.0)
+                self._slave.setupExperiment(tolerance=_tolerance(md), startTime=0.0)
             else:
                 self._slave = FMU3Model(guid=md.guid, unzipDirectory=self._tmpdir, modelIdentifier=identifier, instanceName=self.label)
                 self._slave.instantiate(logMessage=self._log_fmi3)
@@ -243,7 +259,7 @@ class FMUModel:
         fmu = self._slave
         try:
             self._apply_start_values(start_vars)
-            fmu.enterInitializationMode()
+            self._enter_initialization(md)
             fmu.exitInitializationMode()
             self._event_iteration(0.0)
             fmu.enterContinuousTimeMode()
@@ -719,6 +735,15 @@ def _lookup(variables: dict, name: str, causalities: tuple[str, ...], where: str
             hint = f"its {'/'.join(causalities)} variables are: {shown}"
         raise FMUError(f"{where}: {fmu} has no {role} variable {name!r} ({hint})")
     return var
+
+
+def _tolerance(md) -> float | None:
+    """The defaultExperiment's relative tolerance, if the FMU gives one."""
+    d = md.defaultExperiment
+    try:
+        return float(d.tolerance) if d is not None and d.tolerance not in (None, "") else None
+    except (TypeError, ValueError):
+        return None
 
 
 def element(variables: dict, name: str, causalities: tuple[str, ...], where: str, role: str, fmu: str):

@@ -62,7 +62,7 @@ def replay(path: str | Path, out: str | Path | None = None, plots: bool = True) 
     path = Path(path)
     experiment, records, stats, status = read_trace(path)
     report = build_report(report_header(experiment), records, stats, status["simulated"], status["status"], status["error"],
-                          status["adaptation"])
+                          status["adaptation"], status.get("models"))
     out = Path(out) if out is not None else default_out(path)
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out}: exists and is not a directory")

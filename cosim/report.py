@@ -60,7 +60,7 @@ def report_header(resolved: dict) -> dict[str, Any]:
 
 
 def build_report(header: dict, records: list[LoopRecord], stats: dict, simulated: float, status: str,
-                 error: str | None, adaptation: dict | None = None) -> dict[str, Any]:
+                 error: str | None, adaptation: dict | None = None, models: dict | None = None) -> dict[str, Any]:
     """The report, from :func:`report_header`, the loops' samples and the network's counters
     (``NetworkFederate.stats``).
 
@@ -108,6 +108,8 @@ def build_report(header: dict, records: list[LoopRecord], stats: dict, simulated
     }
     if adaptation is not None:
         report["adaptation"] = adaptation
+    if models:  # third-party plants: the operating point and the linear model they ran with
+        report["models"] = models
     return report
 
 

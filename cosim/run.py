@@ -74,6 +74,8 @@ def load_models(experiment: Experiment, stack: ExitStack) -> list[tuple[tuple[FM
     With wave variables the outputs also include the states x[1..n]: the b blocks need the
     IPESH response C_d x(k) of each side (:class:`cosim.loop._Port`).
     """
+    from .closed_loop import check_stable
+
     pairs = []
     for i, loop in enumerate(experiment.loops):
         models = []
@@ -81,8 +83,26 @@ def load_models(experiment: Experiment, stack: ExitStack) -> list[tuple[tuple[FM
             model, ep = open_endpoint(loop, role, f"loops.{i}.{role}")
             stack.callback(model.close)
             models.append((model, ep))
+        check_stable(models[0][1], models[1][1], f"loops.{i}")
         pairs.append(tuple(models))
     return pairs
+
+
+def linear_models(experiment: Experiment, pairs) -> dict | None:
+    """The linear model and operating point each third-party plant was run with (wave
+    variables, utility), per loop, for ``report.json``; None when every plant is built in."""
+    from .models import linear_model
+
+    out = {}
+    for loop, ((_, ep), _) in zip(experiment.loops, pairs):
+        if not ep.third_party or (ep.lti is None and loop.sampling.policy != "adaptive"):
+            continue
+        lin = linear_model(ep)  # cached: the one the run used
+        lti = lin.lti
+        out[loop.name] = {"plant": {"fmu": ep.path.name, "method": lin.method, "states": list(lin.states),
+                                    "operating_point": lin.operating_point, "A": lti.A.tolist(), "B": lti.B.tolist(),
+                                    "C": lti.C.tolist(), "D": lti.D.tolist(), "Bw": lti.Bw.tolist()}}
+    return out or None
 
 
 def build(experiment: Experiment, pairs: list[tuple[FMUModel, FMUModel]], trace: TraceWriter | None,
@@ -242,12 +262,15 @@ def run_experiment(
             simulated = scenario.rti.now[0] if status != "completed" else experiment.duration
             stats = scenario.network.stats(simulated)
             adaptation = scenario.cross_layer.summary() if scenario.cross_layer is not None else None
+            models = linear_models(experiment, pairs)
             if trace is not None:  # what the report needs beyond the loops' samples (cosim replay)
                 trace.write_json(trace.channel(STATS_TOPIC, STATS_SCHEMA), simulated, stats)
-                trace.write_json(trace.channel(STATUS_TOPIC, STATUS_SCHEMA), simulated,
-                                 {"t": simulated, "status": status, "error": error, "simulated": simulated, "adaptation": adaptation})
+                done = {"t": simulated, "status": status, "error": error, "simulated": simulated, "adaptation": adaptation}
+                if models:
+                    done["models"] = models
+                trace.write_json(trace.channel(STATUS_TOPIC, STATUS_SCHEMA), simulated, done)
                 trace.close()
-            report = build_report(report_header(resolved), scenario.records, stats, simulated, status, error, adaptation)
+            report = build_report(report_header(resolved), scenario.records, stats, simulated, status, error, adaptation, models)
             write_report(report, scenario.records, work, plots=plots and status != "interrupted")
         except BaseException:
             if trace is not None:

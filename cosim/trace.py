@@ -107,6 +107,7 @@ STATUS_SCHEMA = {
         "error": {"type": ["string", "null"]},
         "simulated": {"type": "number", "description": "simulated time reached [s]"},
         "adaptation": {"type": ["object", "null"], "description": "final state of the cross-layer algorithm, as in report.json"},
+        "models": {"type": "object", "description": "per loop, the linear model and operating point of a third-party plant, as in report.json"},
     },
     "required": ["t", "status", "error", "simulated", "adaptation"],
 }

@@ -194,7 +194,11 @@ def test_ctrl_c_with_isolated_fmus_stops_cleanly(tmp_path):
                                      "--set", "loops.0.plant.isolate=true", "--set", "loops.0.controller.isolate=true"],
                             cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
-    time.sleep(3)
+    deadline = time.monotonic() + 60  # until the simulation runs (its trace has a first chunk), not a fixed time
+    while not any(p.stat().st_size > 30_000 for p in tmp_path.glob(".run.partial-*/trace.mcap")):
+        assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read() if proc.poll() is not None else "timeout"
+        time.sleep(0.05)
+    time.sleep(0.3)
     os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: to the whole process group, children too
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and "Traceback" not in err, err

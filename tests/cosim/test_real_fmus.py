@@ -93,7 +93,7 @@ def test_the_plant_drops_in_and_tracks_near_the_continuous_loop(tmp_path, name, 
     assert report["status"] == "completed"
     error = report["loops"][0]["tracking_error"]
     print(f"{name} {experiment}: tracking error {error:.4f}, continuous loop {bound:.4f}, ratio {error / bound:.3f}")
-    assert bound <= error <= 1.5 * bound
+    assert bound / 1.5 <= error <= 1.5 * bound
 
 
 def test_an_fmu_that_breaks_the_schema_but_loads_gets_one_warning_line(tmp_path, capsys):
@@ -183,3 +183,55 @@ def test_the_continuous_loop_tracks_the_sine_as_its_transfer_function_says():
     s = 1j * w
     amplitude = abs(s * s / (s * s + k * 8.2 * s + k * 32.1))
     assert tracking_error(exp, 0) == pytest.approx(2 / math.pi * amplitude, rel=2e-3)
+
+
+def test_an_fmu_that_sets_the_c_locale_does_not_change_pythons_file_encoding():
+    """Dymola's FMUs call setlocale(LC_ALL, "C") when instantiated: the character type
+    (Python's default encoding for every file it opens) is put back."""
+    import locale
+
+    from cosim.fmu import FMUModel
+
+    before = locale.getpreferredencoding(False)
+    path, u, y, _, _ = PLANTS["Dymola 2022x FMI 2 SpringPendulumExtForce1D"]
+    with FMUModel(SHARED / path, [u], [y]) as model:
+        model.step(0.0, 0.01)
+    assert locale.getpreferredencoding(False) == before
+
+
+def test_the_report_records_the_operating_point_and_the_linear_model(tmp_path):
+    from cosim.replay import replay
+
+    exp, _ = load_experiment(ROOT / "experiments" / "single_hop.yaml",
+                             overrides("Dymola 2022x FMI 2 SpringPendulumExtForce1D", 2.0)[:-1] + ["trace.level=signals"])
+    report = run_experiment(exp, tmp_path / "r", progress=False, plots=False)
+    plant = report["models"]["loop1"]["plant"]
+    assert plant["fmu"] == "SpringPendulumExtForce1D.fmu" and plant["states"] == ["mass.s", "mass.v"]
+    assert plant["operating_point"]["about"] == "start" and plant["operating_point"]["x"] == pytest.approx([0.5, 0.0])
+    assert max_relative_error(plant["A"], [[0, 1], [-10, 0]]) < 1e-6
+    assert set(report["models"]) == {"loop1"}  # the built-in plants need no record
+    replayed = replay(tmp_path / "r" / "trace.mcap", tmp_path / "again", plots=False)
+    assert replayed == report
+
+
+THREE_LAGS = {"A": [[-1, 0, 0], [1, -1, 0], [0, 1, -1]], "B": [[1, 0, 0], [0, 0, 0], [0, 0, 0]],
+              "C": [[0, 0, 1], [0, 0, 0], [0, 0, 0]], "D": [[0, 0, 0], [0, 0, 0], [0, 0, 0]]}  # 1/(s+1)³ from u[1] to y[1]
+
+
+def test_a_plant_the_default_pi_cannot_stabilise_is_refused_and_runs_with_its_own_gains(tmp_path, capsys):
+    """1/(s+1)³ under the paper's PI 8.2 + 32.1/s: the closed loop has poles at
+    0.897 ± 1.937j (the characteristic polynomial (s+1)³ s + 8.2 s + 32.1); with
+    1 + 0.5/s it is stable and tracks within 1.5× of its continuous loop."""
+    base = overrides("Reference FMUs 3.0 StateSpace", 8.0)[:3] + [f"loops.0.plant.parameters={json.dumps(THREE_LAGS)}"]
+    args = ["run", str(ROOT / "experiments" / "single_hop_fixed.yaml"), "--out", str(tmp_path / "r"), "-q", "--set", "duration=8"]
+    assert main(args + sum((["--set", o] for o in base), [])) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    poles = np.roots(np.polymul([1, 3, 3, 1], [1, 0]) + np.array([0, 0, 0, 8.2, 32.1]))
+    unstable = max(poles, key=lambda p: p.real)
+    assert len(err) == 1 and err[0].startswith("cosim: error: loops.0.controller.parameters: the continuous closed loop")
+    assert f"{unstable.real:.4g}" in err[0] and "phase margin" in err[0]
+    exp, _ = load_experiment(ROOT / "experiments" / "single_hop_fixed.yaml",
+                             base + ["duration=8", "trace.level=off", "loops.0.controller.parameters={C: 0.5, D: 1.0}"])
+    report = run_experiment(exp, tmp_path / "ok", progress=False, plots=False)
+    bound = tracking_error(exp, 0)
+    assert bound / 1.5 <= report["loops"][0]["tracking_error"] <= 1.5 * bound

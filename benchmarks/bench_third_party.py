@@ -1,0 +1,70 @@
+"""Plants exported by real tools as loop 1's plant: the README's third-party table.
+
+For each FMU of ``../shared/fmus`` that issue 14 names (OpenModelica, Dymola FMI 2 and 3,
+the Reference FMUs' StateSpace with stable matrices), in ``experiments/single_hop.yaml``
+(adaptive, packet network, wave variables) and ``experiments/single_hop_fixed.yaml``
+(fixed T, constant delay): the linear model found, the continuous loop's margins, the run's
+tracking error and the continuous closed loop's (python-control) as its bound, and their
+ratio. Full-length runs (the tests run 8 s).
+
+    python benchmarks/bench_third_party.py [--duration 180] [--workers 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests" / "cosim"))
+
+
+def _job(args):
+    name, experiment, duration = args
+    from test_real_fmus import PLANTS, SHARED, overrides
+
+    from cosim.closed_loop import margins, tracking_error
+    from cosim.experiment import load_experiment
+    from cosim.linearize import linearize
+    from cosim.run import run_experiment
+
+    path, u, y, params, _ = PLANTS[name]
+    exp, _ = load_experiment(ROOT / "experiments" / experiment, overrides(name, duration))
+    lin = linearize(SHARED / path, u, y, start_values=params)
+    with tempfile.TemporaryDirectory() as out:
+        report = run_experiment(exp, Path(out) / "r", progress=False, plots=False)
+    return {"name": name, "experiment": experiment, "method": lin.method, "A": lin.lti.A.tolist(),
+            "B": lin.lti.B.ravel().tolist(), "C": lin.lti.C.ravel().tolist(), "x_start": lin.operating_point["x_start"],
+            "margins": margins(exp, 0), "bound": tracking_error(exp, 0), "error": report["loops"][0]["tracking_error"],
+            "status": report["status"]}
+
+
+def main() -> None:
+    from test_real_fmus import PLANTS, SHARED
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=180.0)
+    ap.add_argument("--workers", type=int, default=2)
+    args = ap.parse_args()
+    if not SHARED.is_dir():
+        sys.exit(f"{SHARED} not found: the third-party FMUs live beside the project")
+    jobs = [(n, e, args.duration) for n in PLANTS for e in ("single_hop.yaml", "single_hop_fixed.yaml")]
+    print(f"{args.duration:g} s runs; error = the report's tracking_error (mean |r − y| after 1 s), "
+          f"bound = the continuous closed loop's")
+    print("| FMU | experiment | linear model | margins (gain, phase) | error | bound | ratio |")
+    print("|---|---|---|---|---:|---:|---:|")
+    with ProcessPoolExecutor(args.workers) as pool:
+        for r in pool.map(_job, jobs):
+            m = r["margins"]
+            gm = "∞" if m["gain_margin_db"] == float("inf") else f"{m['gain_margin_db']:.3g} dB"
+            model = f"A = {json.dumps(r['A'])}, B = {json.dumps(r['B'])}, C = {json.dumps(r['C'])}"
+            print(f"| {r['name']} | {r['experiment']} | {model} | {gm}, {m['phase_margin_deg']:.1f}° | "
+                  f"{r['error']:.4f} | {r['bound']:.4f} | {r['error'] / r['bound']:.3f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()

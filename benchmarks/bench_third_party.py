@@ -13,7 +13,6 @@ ratio. Full-length runs (the tests run 8 s).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import tempfile
 from concurrent.futures import ProcessPoolExecutor
@@ -43,6 +42,13 @@ def _job(args):
             "status": report["status"]}
 
 
+def _fmt(M) -> str:
+    """A matrix or vector with 4 significant digits (linearization rounding shown as 0 / 1)."""
+    if isinstance(M, list):
+        return "[" + ", ".join(_fmt(x) for x in M) + "]"
+    return f"{M:.4g}" if abs(M) > 1e-9 else "0"
+
+
 def main() -> None:
     from test_real_fmus import PLANTS, SHARED
 
@@ -61,7 +67,7 @@ def main() -> None:
         for r in pool.map(_job, jobs):
             m = r["margins"]
             gm = "∞" if m["gain_margin_db"] == float("inf") else f"{m['gain_margin_db']:.3g} dB"
-            model = f"A = {json.dumps(r['A'])}, B = {json.dumps(r['B'])}, C = {json.dumps(r['C'])}"
+            model = f"A = {_fmt(r['A'])}, B = {_fmt(r['B'])}, C = {_fmt(r['C'])}"
             print(f"| {r['name']} | {r['experiment']} | {model} | {gm}, {m['phase_margin_deg']:.1f}° | "
                   f"{r['error']:.4f} | {r['bound']:.4f} | {r['error'] / r['bound']:.3f} |", flush=True)
 

@@ -54,6 +54,9 @@ def continuous_loop(experiment, i: int) -> ContinuousLoop:
             raise ConfigError(f"{where}.{role}.fmu: linearization failed ({e})") from None
         models[role] = lin.lti
         start = np.asarray(lin.operating_point.get("x_start", lin.operating_point["x"]), float)
+        if start.size != lin.lti.A.shape[0]:
+            raise ConfigError(f"{where}.plant: the continuous loop needs the plant's initial state, unknown for "
+                              f"{lin.method}: name its states in {where}.plant.states or linearize through model exchange")
     return ContinuousLoop(models["plant"], models["controller"], np.asarray(start, float), where)
 
 
@@ -119,7 +122,7 @@ def margins(experiment, i: int) -> dict[str, float]:
     L = ct.ss(c.A, c.B[:, :1], c.C[:1], c.D[:1, :1]) * ct.ss(p.A, p.B[:, :1], p.C[:1], p.D[:1, :1])
     gm, pm, _, wpc, wgc, _ = ct.stability_margins(L)
     poles = np.linalg.eigvals(np.asarray(closed_loop(cl).A))
-    if not math.isfinite(wpc) or wpc <= 1e-9 * max(1.0, abs(wgc)):
+    if not math.isfinite(wpc) or gm < 1e-6:
         gm, wpc = math.inf, math.nan  # the phase reaches −180° only at ω → 0 (a double integrator): no crossing
     db = 20 * math.log10(gm) if math.isfinite(gm) and gm > 0 else math.inf
     return {"gain_margin_db": float(db), "phase_margin_deg": float(pm), "phase_crossover": float(wpc),

@@ -59,6 +59,7 @@ class FMUModel:
         output_scale: float = 1.0,
         rtol: float = 1e-8,
         kind: str = "auto",
+        tolerance: float | None = None,
     ) -> None:
         path = Path(path)
         self.label = label or path.stem
@@ -66,6 +67,7 @@ class FMUModel:
         md = read_fmu(path, where)
         self.fmi_version = md.fmiVersion
         self.model_description = md
+        self._tolerance = tolerance if tolerance is not None else _tolerance(md)  # the FMU's own solver's
         # Co-simulation when the FMU has it; model exchange through CVode otherwise.
         self.kind = kind if kind != "auto" else ("CS" if md.coSimulation is not None else "ME")
         if (md.coSimulation if self.kind == "CS" else md.modelExchange) is None:
@@ -127,7 +129,7 @@ class FMUModel:
             if md.fmiVersion.startswith("2"):
                 self._slave = FMU2Slave(guid=md.guid, unzipDirectory=self._tmpdir, modelIdentifier=identifier, instanceName=self.label)
                 self._instantiate2()
-                self._slave.setupExperiment(tolerance=_tolerance(md), startTime=0.0)
+                self._slave.setupExperiment(tolerance=self._tolerance, startTime=0.0)
             else:
                 self._slave = FMU3Slave(guid=md.guid, unzipDirectory=self._tmpdir, modelIdentifier=identifier, instanceName=self.label)
                 self._slave.instantiate(logMessage=self._log_fmi3)
@@ -173,7 +175,7 @@ class FMUModel:
         if md.fmiVersion.startswith("2"):
             self._slave.enterInitializationMode()
         else:
-            self._slave.enterInitializationMode(tolerance=_tolerance(md), startTime=0.0)
+            self._slave.enterInitializationMode(tolerance=self._tolerance, startTime=0.0)
 
     def _instantiate2(self) -> None:
         # Our own logger, without fmpy's addLoggerProxy: the proxy has one process-wide
@@ -248,7 +250,7 @@ class FMUModel:
             if fmi2:
                 self._slave = FMU2Model(guid=md.guid, unzipDirectory=self._tmpdir, modelIdentifier=identifier, instanceName=self.label)
                 self._instantiate2()
-                self._slave.setupExperiment(tolerance=_tolerance(md), startTime=0.0)
+                self._slave.setupExperiment(tolerance=self._tolerance, startTime=0.0)
             else:
                 self._slave = FMU3Model(guid=md.guid, unzipDirectory=self._tmpdir, modelIdentifier=identifier, instanceName=self.label)
                 self._slave.instantiate(logMessage=self._log_fmi3)
@@ -394,6 +396,19 @@ class FMUModel:
             gather()
 
         return step
+
+    def save_state(self):
+        """The FMU's whole state (fmi2GetFMUstate / fmi3GetFMUState), for :meth:`restore_state`."""
+        s = self._slave
+        return s.getFMUstate() if self.fmi_version.startswith("2") else s.getFMUState()
+
+    def restore_state(self, state) -> None:
+        s = self._slave
+        (s.setFMUstate if self.fmi_version.startswith("2") else s.setFMUState)(state)
+
+    def free_state(self, state) -> None:
+        s = self._slave
+        (s.freeFMUstate if self.fmi_version.startswith("2") else s.freeFMUState)(state)
 
     def current_inputs(self) -> list[float]:
         """The FMU's input values now (their start values before any step), into ``u``."""

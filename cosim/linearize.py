@@ -44,6 +44,7 @@ class Linearization:
 
 
 _CACHE: dict[tuple, Linearization] = {}
+IDENTIFICATION_TOLERANCE = 1e-10
 
 
 def linearize(path: str | Path, input: str, output: str, disturbance: str | None = None,
@@ -242,46 +243,64 @@ def _steady_state(f, x_start, u0, where, name):
 
 
 def _identify(path, input, output, disturbance, start_values, states, amplitude, h, N, order, where):
+    """The sampled model from two runs of the FMU from its start: one with the inputs held
+    at their start values (the free response — the FMU may start away from a rest), one
+    with the ±amplitude excitation; their difference is the forced response from rest,
+    which an affine plant follows exactly."""
     inputs = [input] + ([disturbance] if disturbance else [])
     states = list(states or [])
-    model = FMUModel(path, inputs, [output] + states, start_values, label=f"{Path(path).stem}-identify", where=where, kind="CS")
     nu = len(inputs)
     rng = np.random.default_rng(12345)
-    try:
-        u0 = np.array([_start(model, v) for v in model.in_vars])
-        U = u0 + amplitude * rng.choice([-1.0, 1.0], size=(N, nu))
-        Y = np.zeros((N + 1, 1 + len(states)))
-        Y[0] = list(model.y)
-        for k in range(N):
-            for i in range(nu):
-                model.u[i] = U[k, i]
-            model.step(k * h, h)
-            Y[k + 1] = list(model.y)
-        # feedthrough: the output's jump when the input alone changes
-        y_before = model.y[0]
-        model.u[0] = U[-1, 0] + amplitude
-        model.set_inputs(N * h)
-        D = np.array([[(model.y[0] - y_before) / amplitude]])
-    except FMUError:
-        raise
-    except Exception as e:
-        raise FMUError(f"{where}: identification of {Path(path).name} failed: {e}") from None
-    finally:
-        model.close()
-    y = Y[:, 0]
+    excitation = amplitude * rng.choice([-1.0, 1.0], size=(N, nu))
+
+    def run(excite: bool):
+        # a measurement: the FMU's own solver as tight as it goes (Dymola's default 1e-4 buries
+        # a 1e-3 excitation's response in integration error)
+        model = FMUModel(path, inputs, [output] + states, start_values, label=f"{Path(path).stem}-identify", where=where,
+                         kind="CS", tolerance=IDENTIFICATION_TOLERANCE)
+        try:
+            u0 = np.array(model.current_inputs()[:nu])
+            U = u0 + (excitation if excite else np.zeros_like(excitation))
+            Y = np.zeros((N + 1, 1 + len(states)))
+            Y[0] = list(model.y)
+            for k in range(N):
+                for i in range(nu):
+                    model.u[i] = U[k, i]
+                model.step(k * h, h)
+                Y[k + 1] = list(model.y)
+            # feedthrough: the output's jump when the input alone changes
+            y_before = model.y[0]
+            model.u[0] = U[-1, 0] + amplitude
+            model.set_inputs(N * h)
+            return u0, U, Y, (model.y[0] - y_before) / amplitude
+        except FMUError:
+            raise
+        except Exception as e:
+            raise FMUError(f"{where}: identification of {Path(path).name} failed: {_first_line(e)}{model._last_log()}") from None
+        finally:
+            model.close()
+
+    u0, U, Y, d = run(True)
+    _, _, Y_free, _ = run(False)
+    D = np.array([[d]])
+    dU, dY = U - u0, Y - Y_free
+    y = dY[:, 0]
     op = {"x": Y[0, 1:].tolist(), "u": u0.tolist(), "y": [float(Y[0, 0])]}
     if states:
-        X = Y[:, 1:]
-        Phi, Gam, residual = _fit_state(X, U)
-        # y(k+1) is read with u(k) still applied: y(k+1) = C x(k+1) + D u(k) + c
-        Cfit, cres = _lstsq(np.column_stack([X[1:], np.ones(N)]), y[1:] - D[0, 0] * U[:, 0])
+        X = dY[:, 1:]
+        Phi, Gam, residual = _fit_state(X, dU)
+        # y(k+1) is read with u(k) still applied: y(k+1) = C x(k+1) + D u(k)
+        Cfit, cres = _lstsq(np.column_stack([X[1:], np.ones(N)]), y[1:] - D[0, 0] * dU[:, 0])
         C = Cfit[:-1].reshape(1, -1)
         residual = max(residual, cres)
         label, names = "identification", states
     else:
-        Phi, Gam, C, residual, n = _fit_arx(y, U, order)
+        Phi, Gam, C, residual, n = _fit_arx(y, dU, order)
         label, names = f"identification (ARX, order {n})", []
     A, B_all = _continuous(Phi, Gam, h, where, Path(path).name)
+    if states:  # the drift at the start, from the free response's first step: x(h) − x(0) = F1 f_op
+        _, F1, _ = integrals(A, h)
+        op["dx"] = np.linalg.solve(F1, Y_free[1, 1:] - Y_free[0, 1:]).tolist()
     B, Bw = B_all[:, :1], B_all[:, 1:2] if disturbance else np.zeros((A.shape[0], 0))
     return A, B, C, D, Bw, names, op, residual, label
 

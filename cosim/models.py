@@ -70,6 +70,7 @@ class ResolvedEndpoint:
     spec: Endpoint | None = None
     where: str = ""
     role: str = "plant"
+    probe: bool = False  # wave variables measure the IPESH response on the FMU (its state unknown)
 
     @property
     def third_party(self) -> bool:
@@ -191,8 +192,18 @@ def with_linear_model(ep: ResolvedEndpoint, why: str) -> ResolvedEndpoint:
         raise ConfigError(f"{ep.where}.fmu: {ep.path.name} has no continuous states (its output follows its input "
                           f"directly): a sampled loop needs a plant with dynamics")
     if not lin.states:
-        raise ConfigError(f"{what}: {ep.path.name} is co-simulation only and its states are unknown (identified "
-                          f"as a black box); name them in {ep.where}.states, or set wave.enabled: false")
+        # a black box: the response is measured on the FMU itself, from a saved FMU state
+        from .fmu import read_fmu
+
+        cs = read_fmu(ep.path, f"{ep.where}.fmu").coSimulation
+        if cs is None or not cs.canGetAndSetFMUstate:
+            raise ConfigError(f"{what}: {ep.path.name} is co-simulation only, its states are unknown (identified as a "
+                              f"black box) and it cannot save its state (canGetAndSetFMUstate=false) to measure the "
+                              f"response; name them in {ep.where}.states, or set wave.enabled: false")
+        if ep.spec is not None and ep.spec.isolate:
+            raise ConfigError(f"{ep.where}.isolate: wave variables on a black-box plant measure its response by saving "
+                              f"and restoring the FMU's state, which an isolated FMU does not offer; set isolate: false")
+        return dataclasses.replace(ep, lti=lin.lti, probe=True)
     return dataclasses.replace(ep, lti=lin.lti, states=lin.states)
 
 

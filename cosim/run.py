@@ -29,7 +29,7 @@ from .errors import CosimError, SimulationError
 from .experiment import Experiment
 from .fmu import FMUModel
 from .cross_layer import AdaptiveSampling, CrossLayerFederate, LoopState
-from .loop import ControllerNode, LoopRecord, PlantNode, WaveControllerNode, WavePlantNode, _Port
+from .loop import ControllerNode, LoopRecord, PlantNode, WaveControllerNode, WavePlantNode, _Port, _ProbePort
 from .models import ResolvedEndpoint, open_endpoint
 from .network_federate import ChannelFederate, NetworkFederate, PacketFederate
 from .packet_network import add_loop_flows, build_network
@@ -162,11 +162,12 @@ def build(experiment: Experiment, pairs: list[tuple[FMUModel, FMUModel]], trace:
         plant_args = (f"{loop.name}.plant", rti, network_handle, plant_model, clock, reference, noise, sensor, record, write, LOOP_FORMAT)
         controller_args = (f"{loop.name}.controller", rti, network_handle, controller_model, clock, reference, control)
         if loop.wave.enabled:
-            plant_port, controller_port = _Port(plant_ep.lti), _Port(controller_ep.lti)
+            plant_port, controller_port = _ProbePort() if plant_ep.probe else _Port(plant_ep.lti), _Port(controller_ep.lti)
             b = loop.wave.b
             if b == "auto":
                 b = controller_port.at(loop.sampling.period)[1]
-            plant = WavePlantNode(*plant_args, side=PlantSide(b, loop.wave.fill), port=plant_port, n_states=plant_ep.lti.A.shape[0])
+            plant = WavePlantNode(*plant_args, side=PlantSide(b, loop.wave.fill), port=plant_port,
+                                  n_states=0 if plant_ep.probe else plant_ep.lti.A.shape[0])
             controller = WaveControllerNode(*controller_args, side=ControllerSide(b, loop.wave.fill), port=controller_port,
                                             n_states=controller_ep.lti.A.shape[0])
         else:

@@ -235,3 +235,34 @@ def test_a_plant_the_default_pi_cannot_stabilise_is_refused_and_runs_with_its_ow
     report = run_experiment(exp, tmp_path / "ok", progress=False, plots=False)
     bound = tracking_error(exp, 0)
     assert bound / 1.5 <= report["loops"][0]["tracking_error"] <= 1.5 * bound
+
+
+@pytest.mark.parametrize("experiment", ["single_hop.yaml", "single_hop_fixed.yaml"])
+def test_a_black_box_plant_gets_wave_variables_by_measuring_its_response(tmp_path, experiment):
+    """Identified through co-simulation without its states (an ARX black box), the Dymola
+    pendulum cannot give C_d x(k); the b block measures ȳ = a_p + d_p τ on the FMU from its
+    saved state instead. The run tracks as the one whose model came from model exchange."""
+    runs, exps = {}, {}
+    for method in ("model_exchange", "identification"):
+        exps[method], _ = load_experiment(ROOT / "experiments" / experiment, overrides("Dymola 2022x FMI 2 SpringPendulumExtForce1D", 8.0)
+                                          + [f"loops.0.plant.linearization.method={method}"])
+        runs[method] = run_experiment(exps[method], tmp_path / method, progress=False, plots=False)
+    black_box = runs["identification"]
+    assert black_box["models"]["loop1"]["plant"]["method"].startswith("identification (ARX")
+    assert black_box["models"]["loop1"]["plant"]["states"] == []
+    error, reference = black_box["loops"][0]["tracking_error"], runs["model_exchange"]["loops"][0]["tracking_error"]
+    assert error == pytest.approx(reference, rel=0.01)
+    bound = tracking_error(exps["model_exchange"], 0)  # the black box's initial state is unknown
+    assert bound / 1.5 <= error <= 1.5 * bound
+
+
+def test_identification_through_co_simulation_is_the_models_equations_too():
+    """The pendulum from its start s = 0.5 (not at rest): the excited run minus the free run
+    is the forced response, identified as s / (s² + 10) with the FMU's solver made tight."""
+    import control as ct
+
+    path, u, y, _, _ = PLANTS["Dymola 2022x FMI 2 SpringPendulumExtForce1D"]
+    lin = linearize(SHARED / path, u, y, method="identification")
+    num, den = ct.tfdata(ct.ss2tf(lin.lti.A, lin.lti.B, lin.lti.C, lin.lti.D))
+    num, den = np.ravel(num[0][0]), np.ravel(den[0][0])
+    assert den[-3:] == pytest.approx([1.0, 0.0, 10.0], abs=2e-3) and num[-2:] == pytest.approx([1.0, 0.0], abs=5e-3)

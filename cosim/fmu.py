@@ -370,6 +370,8 @@ class FMUModel:
         nu_val, ny_val = self._in_nval, self._out_nval
         fail, isfinite, fmi2, not_finite = self._fail, math.isfinite, self.fmi_version.startswith("2"), self._not_finite
         names = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal") if fmi2 else ("fmi3SetFloat64", "fmi3DoStep", "fmi3GetFloat64")
+        # the variables each call takes, for the message
+        names = (f"{names[0]}({', '.join(self.input_names)})", names[1], f"{names[2]}({', '.join(self.output_names)})")
         extra = self._step_args
 
         def step(t: float, h: float) -> None:

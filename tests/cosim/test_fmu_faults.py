@@ -81,7 +81,7 @@ CASES = {  # kind: the message, for FMI 2 (fmi3 in the names for FMI 3)
     1: r"loop1\.plant: fmi2DoStep at t=1\.5 s returned Error" + LOG.format("error"),
     2: r"loop1\.plant: fmi2DoStep at t=1\.5 s returned Discard" + LOG.format("discard"),
     3: r"loop1\.plant: output 'y\[1\]' is NaN after doStep at t=1\.5 s",
-    5: r"loop1\.plant: fmi2GetReal at t=1\.51 s returned Error \(injected fault 'get_error': output value reference 720 not available\)",
+    5: r"loop1\.plant: fmi2GetReal\(y\[1\](, x\[1\])?\) at t=1\.51 s returned Error \(injected fault 'get_error': output value reference 720 not available\)",
 }
 
 

@@ -7,7 +7,7 @@ the Reference FMUs' StateSpace with stable matrices), in ``experiments/single_ho
 tracking error and the continuous closed loop's (python-control) as its bound, and their
 ratio. Full-length runs (the tests run 8 s).
 
-    python benchmarks/bench_third_party.py [--duration 180] [--workers 2]
+    python benchmarks/bench_third_party.py [--duration 180] [--workers 2] [--more]
 """
 
 from __future__ import annotations
@@ -22,9 +22,24 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests" / "cosim"))
 
 
+# the corpus's other plants with a continuous input and output (no equations written out)
+MORE = {
+    "Dymola 2023x FMI 2 SpringPendulumExtForce1D": ("Dymola/2023x/2.0/SpringPendulumExtForce1D/SpringPendulumExtForce1D.fmu", "extForce", "v"),
+    "Dymola 2023x FMI 2 SpringFrictionPendulumExtForce1D": (
+        "Dymola/2023x/2.0/SpringFrictionPendulumExtForce1D/SpringFrictionPendulumExtForce1D.fmu", "extForce", "v"),
+    "Dymola 2023x FMI 3 SpringFrictionPendulumExtForce1D": (
+        "Dymola/2023x/3.0/SpringFrictionPendulumExtForce1D/SpringFrictionPendulumExtForce1D.fmu", "extForce", "v"),
+    "OpenModelica QuarterCarModel.DisplacementForce.Chassis": (
+        "OpenModelica/1.24.2/2.0/QuarterCarModel.DisplacementForce.Chassis/QuarterCarModel.DisplacementForce.Chassis.fmu", "F", "der_z_c"),
+}
+
+
 def _job(args):
     name, experiment, duration = args
     from test_real_fmus import PLANTS, SHARED, overrides
+
+    if name in MORE:
+        PLANTS[name] = (*MORE[name], {}, None)
 
     from cosim.closed_loop import margins, tracking_error
     from cosim.experiment import load_experiment
@@ -55,10 +70,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=180.0)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--more", action="store_true", help="also the corpus's other continuous plants")
     args = ap.parse_args()
     if not SHARED.is_dir():
         sys.exit(f"{SHARED} not found: the third-party FMUs live beside the project")
-    jobs = [(n, e, args.duration) for n in PLANTS for e in ("single_hop.yaml", "single_hop_fixed.yaml")]
+    names = list(PLANTS) + (list(MORE) if args.more else [])
+    jobs = [(n, e, args.duration) for n in names for e in ("single_hop.yaml", "single_hop_fixed.yaml")]
     print(f"{args.duration:g} s runs; error = the report's tracking_error (mean |r − y| after 1 s), "
           f"bound = the continuous closed loop's")
     print("| FMU | experiment | linear model | margins (gain, phase) | error | bound | ratio |")

@@ -121,7 +121,7 @@ def _degree(spec, n: int) -> float:
 def topology_estimate(spec, est: Estimate | None = None) -> Estimate:
     """Nodes, links, and the time and memory of building the topology (and max-weight's
     conflict graph) of a ``network: {kind: packet}``."""
-    from .packet_network import node_count
+    from .network_checks import node_count
 
     est = est or Estimate()
     n = node_count(spec)
@@ -273,7 +273,7 @@ def check(experiment, filename: str = "<string>", root: Any = None, overrides=()
     est = estimate(experiment)
     found = problem(est)
     if found is not None:
-        from .experiment import locate
+        from .locations import locate
 
         raise ConfigError(locate(filename, root, *found, overrides=overrides))
     return est
@@ -285,7 +285,7 @@ def check_topology(spec, filename: str = "<string>", root: Any = None, overrides
     est.wall["base"], est.memory["base"] = BASE_WALL, BASE_MEMORY
     found = problem(est)
     if found is not None:
-        from .experiment import locate
+        from .locations import locate
 
         raise ConfigError(locate(filename, root, *found, overrides=overrides))
     return est

@@ -16,6 +16,7 @@ import yaml
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from .errors import ConfigError
+from .locations import locate, yaml_line
 
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegativeFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
@@ -514,7 +515,7 @@ def expand_loops(raw: dict, filename: str = "<string>", root: yaml.Node | None =
     if not force:
         budget.check_topology(net, filename, root, overrides)
 
-    from .packet_network import positions
+    from .network_checks import positions
 
     try:
         topology = Topology(positions(net), net.tx_range, net.cs_range)
@@ -710,7 +711,7 @@ def parse_experiment(text: str, filename: str = "<string>", overrides: list[str]
     except RecursionError:
         raise ConfigError(f"{filename}: a value is nested too deeply") from None
     from . import budget
-    from .packet_network import name_problem
+    from .network_checks import name_problem
 
     problem = name_problem(experiment)
     if problem is not None:
@@ -720,25 +721,11 @@ def parse_experiment(text: str, filename: str = "<string>", overrides: list[str]
     return experiment, raw
 
 
-def locate(filename: str, root: yaml.Node | None, loc: tuple | list, text: str, line_loc=None, overrides=()) -> str:
-    """``file:line: field: text`` for a problem at the dotted ``loc`` (``--set …`` if an
-    override put the value there); the line is that of ``line_loc`` if given."""
-    loc = list(loc)
-    dotted = ".".join(str(p) for p in loc)
-    field = dotted or "(top level)"
-    for item in overrides:
-        path = item.partition("=")[0]
-        if path and (dotted == path or dotted.startswith(path + ".") or path.startswith(dotted + ".")):
-            return f"--set {item}: {field}: {text}"
-    line = yaml_line(root, list(line_loc) if line_loc is not None else loc)
-    return f"{filename}:{line}: {field}: {text}" if line else f"{filename}: {field}: {text}"
-
-
 def check_network(experiment: Experiment, filename: str = "<string>", text: str | None = None, overrides=()) -> None:
     """The checks that need the topology built: nodes out of range of everyone, loops whose
     plant and controller are not connected, explicit routes over missing links. A
     ConfigError line with file:line (``text`` is the file's YAML, for the lines)."""
-    from .packet_network import network_problem
+    from .network_checks import network_problem
 
     problem = network_problem(experiment)
     if problem is not None:
@@ -890,25 +877,6 @@ def _model_of(annotation: Any, node: Any) -> Any:
             if kind is not None and node.get("kind") in typing.get_args(kind.annotation):
                 return m
     return models[0] if models else None
-
-
-def yaml_line(root: yaml.Node | None, loc: list) -> int | None:
-    """1-based line of the YAML node at ``loc``, or of the deepest ancestor that exists."""
-    node, line = root, (root.start_mark.line + 1 if root is not None else None)
-    for key in loc:
-        if isinstance(node, yaml.MappingNode):
-            match = [v for k, v in node.value if getattr(k, "value", None) == str(key)]
-            if not match:
-                # a key of its own (e.g. unknown key) is at its key node
-                keys = [k for k, _ in node.value if getattr(k, "value", None) == str(key)]
-                return keys[0].start_mark.line + 1 if keys else line
-            node = match[0]
-        elif isinstance(node, yaml.SequenceNode) and isinstance(key, int) and key < len(node.value):
-            node = node.value[key]
-        else:
-            return line
-        line = node.start_mark.line + 1
-    return line
 
 
 def _short(value: Any) -> str:

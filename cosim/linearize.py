@@ -31,12 +31,13 @@ from scipy.linalg import logm
 
 from .errors import FMUError
 from .fmu import FMUModel, _first_line, read_fmu
+from .lti import LTI
 from .ipesh import integrals
 
 
 @dataclass(frozen=True)
 class Linearization:
-    lti: Any  # cosim.models.LTI
+    lti: Any  # cosim.lti.LTI
     states: tuple[str, ...]  # FMU variables holding x; empty for a black-box (ARX) model
     method: str  # "model_exchange" | "identification" | "identification (ARX, order n)"
     residual: float  # relative RMS residual of the fit (0 for finite differences)
@@ -77,8 +78,6 @@ def linearize(path: str | Path, input: str, output: str, disturbance: str | None
                            f"(use model_exchange)")
         A, B, C, D, Bw, names, op, residual, label = _identify(
             path, input, output, disturbance, start_values, states, amplitude, step, samples, order, where)
-    from .models import LTI
-
     B, C, D = B * input_scale, C * output_scale, D * output_scale * input_scale
     n = A.shape[0]
     x_op = np.asarray(op.get("x") or np.zeros(n), float).reshape(n) if n else np.zeros(0)

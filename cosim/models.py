@@ -22,6 +22,7 @@ import numpy as np
 
 from .errors import ConfigError, CosimError, FMUError
 from .experiment import Endpoint
+from .lti import LTI
 
 BUILTIN_MODELS: dict[str, dict[str, Any]] = {
     "robot_joint": {"A": [[0.0]], "B": [[1.0]], "C": [[0.3413]], "D": [[0.0]], "Bw": [[1.0]]},
@@ -30,28 +31,6 @@ BUILTIN_MODELS: dict[str, dict[str, Any]] = {
 }
 MATRICES = ("A", "B", "C", "D", "Bw", "x0")
 FAULTS = ("fault_time", "fault_kind")  # fault injection of the LTI FMU (see fmus/)
-
-
-@dataclass(frozen=True)
-class LTI:
-    """x' = A x + B u + Bw w, y = C x + D u — in deviations from an operating point.
-
-    A linearized FMU holds about (x_op, u_op, y_op), where it moves at f_op = x'(x_op, u_op)
-    (0 at a steady state): x' = f_op + A (x − x_op) + B (u − u_op) + Bw (w − w_op),
-    y = y_op + C (x − x_op) + D (u − u_op), in the loop's units. Built-ins: all zero.
-    """
-
-    A: np.ndarray
-    B: np.ndarray
-    C: np.ndarray
-    D: np.ndarray
-    Bw: np.ndarray
-    x0: np.ndarray
-    x_op: np.ndarray | None = None
-    u_op: float = 0.0
-    w_op: float = 0.0
-    y_op: float = 0.0
-    f_op: np.ndarray | None = None
 
 
 @dataclass(frozen=True)

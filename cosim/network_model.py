@@ -307,7 +307,7 @@ def network_model(experiment, delay=None, capacity: str | None = None, **kw) -> 
     ``kw`` overrides it) and, by ``capacity`` (None: ``experiment.adaptation.capacity``),
     ``nominal`` or ``calibrated`` link capacities (:func:`link_capacities`) on that same graph.
     """
-    from .packet_network import build_topology, loop_nodes
+    from .network_checks import build_topology, loop_nodes
 
     if isinstance(experiment, tuple):
         experiment = experiment[0]

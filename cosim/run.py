@@ -20,7 +20,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import yaml
 
 from network import FixedChannel, IdealChannel
@@ -36,17 +35,12 @@ from .packet_network import add_loop_flows, build_network
 from .report import build_report, report_header, write_report
 from .rti import RTI
 from .sampling import FixedSampling, SamplingClock, loop_phase
+from .streams import STREAM_DISTURBANCE, STREAM_NETWORK, rng
 from .signals import ReferenceSignal, WhiteNoise
 from .wave import ControllerSide, PlantSide
 from .trace import (LOOP_FORMAT, LOOP_SCHEMA, LOOP_TOPIC, PACKET_FORMAT, PACKET_SCHEMA, PACKET_TOPIC, STATS_SCHEMA,
                     STATS_TOPIC, STATUS_SCHEMA, STATUS_TOPIC, TraceWriter, package_versions)
 
-# Independent random streams, one per purpose, all from the experiment's seed.
-STREAM_NETWORK, STREAM_DISTURBANCE = 0, 1  # 2: the loops' phases (cosim.sampling)
-
-
-def rng(seed: int, *key: int) -> np.random.Generator:
-    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=key))
 
 
 @dataclass

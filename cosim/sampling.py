@@ -14,10 +14,7 @@ from __future__ import annotations
 
 from typing import Protocol, Union
 
-import numpy as np
-
-# the random stream of the loops' phases (cosim.run numbers the others: network 0, disturbance 1)
-STREAM_PHASE = 2
+from .streams import STREAM_PHASE, rng
 
 
 def loop_phase(phase: Union[str, float], period: float, seed: int, index: int) -> float:
@@ -30,8 +27,7 @@ def loop_phase(phase: Union[str, float], period: float, seed: int, index: int) -
     if phase == "aligned":
         return 0.0
     if phase == "random":
-        rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(STREAM_PHASE, index)))
-        return float(rng.uniform(0.0, period))
+        return float(rng(seed, STREAM_PHASE, index).uniform(0.0, period))
     return float(phase)
 
 

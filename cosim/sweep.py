@@ -49,7 +49,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from .errors import ConfigError, CosimError
-from .experiment import yaml_line
+from .locations import yaml_line
 
 METRICS = ("tracking_error", "sampling_time", "delay", "loss", "utilization")
 VARIANT_FILE = "variant.json"

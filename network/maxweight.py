@@ -76,7 +76,9 @@ class MaxWeight:
         key = tuple(w)
         chosen = self._memo.get(key)
         if chosen is None:  # periodic traffic revisits the same backlog vectors: remember them
-            chosen = self._memo[key] = [self.by_key[k] for k in self.scheduler.select(w)]
+            # in the links' order, not the set's: a frozenset of name pairs iterates in an
+            # order that depends on PYTHONHASHSEED, and so would the trace's same-time events
+            chosen = self._memo[key] = sorted((self.by_key[k] for k in self.scheduler.select(w)), key=lambda l: l.index)
             if len(self._memo) > 65536:
                 self._memo.clear()
         for link in chosen:

@@ -171,3 +171,23 @@ def test_sweep_executors_give_the_same_bytes(tmp_path):
     # and the seeds differ: per variant another realisation
     names = sorted(results["dask"])
     assert len({results["dask"][n][0] for n in names}) == 2
+
+
+def test_a_multi_hop_max_weight_trace_does_not_depend_on_the_hash_seed(tmp_path):
+    """Max-weight on the grid picks sets of several links at once; they start in the links'
+    order, not the set's (whose iteration order follows PYTHONHASHSEED for name pairs)."""
+    procs = []
+    for hash_seed in ("1", "4242"):
+        env = {**os.environ, "PYTHONHASHSEED": hash_seed}
+        out = tmp_path / f"grid-{hash_seed}"
+        procs.append((out, subprocess.Popen(COSIM + ["run", str(ROOT / "experiments" / "multi_hop_grid.yaml"), "--duration", "2",
+                                                     "--out", str(out), "-q", "--set", "trace.level=packets"],
+                                                    cwd=tmp_path, env=env, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)))
+    for _, p in procs:
+        _, err = p.communicate(timeout=120)
+        assert p.returncode == 0, err
+    (a, pa), (b, pb) = procs
+    same_instant = [m for m in messages(a / "trace.mcap") if m[0] == "/network/packets"]
+    assert len(same_instant) > 1000
+    assert messages(a / "trace.mcap") == messages(b / "trace.mcap")
+    assert (a / "report.json").read_bytes() == (b / "report.json").read_bytes()

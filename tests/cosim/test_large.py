@@ -9,7 +9,7 @@ import pytest
 
 from cosim.errors import ConfigError
 from cosim.experiment import load_experiment, parse_experiment
-from cosim.packet_network import build_topology
+from cosim.network_checks import build_topology
 from cosim.run import run_experiment
 
 LARGE = Path(__file__).resolve().parents[2] / "experiments" / "large"

@@ -25,7 +25,7 @@ import pytest
 from cosim.delay_tuning import adjust_delay_requirements, model_summary, solve_W_both
 from cosim.experiment import load_experiment
 from cosim.optimization import build_model, network_model, solve_W, solve_W1, solve_Wl
-from cosim.packet_network import build_topology, loop_nodes
+from cosim.network_checks import build_topology, loop_nodes
 
 from .test_optimization import MIXED, ExpU
 

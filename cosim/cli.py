@@ -55,6 +55,17 @@ def _run(args: argparse.Namespace) -> int:
                   f"{f(lp['delay'], '10.4g')} {f(lp['loss'], '7.2%')}")
         u = report["network"]["utilization"]
         print(f"channel utilization {u:.1%}" if u is not None else "")
+        adaptation = report.get("adaptation")
+        if adaptation:  # where the online algorithm settled, against the model's optimum of W
+            model = adaptation.get("model") or {}
+            optimum = (model.get("W") or {}).get("T", {})
+            print(f"{'adaptation':<12} {'T [s]':>9} {'D [s]':>9} {'settled at':>11} {'model W T':>10}")
+            for name, lp in adaptation["loops"].items():
+                f = lambda x, s: "-" if x is None else format(x, s)
+                settle = "never" if lp["settle_time"] is None else f"{lp['settle_time']:.1f} s"
+                print(f"{name:<12} {f(lp['sampling_time'], '9.4g')} {f(lp['delay_requirement'], '9.4g')} {settle:>11} "
+                      f"{f(optimum.get(name), '10.4g')}")
+        print(f"report: {out / 'report.md'}")
     return 0
 
 

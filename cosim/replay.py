@@ -19,7 +19,7 @@ from typing import Any
 
 from .errors import ConfigError
 from .loop import LoopRecord
-from .report import build_report, report_header, write_report
+from .report import build_report, first_burst, report_header, write_report
 from .trace import LOOP_TOPIC, STATS_TOPIC, STATUS_TOPIC
 from .trace_network import open_trace, recorded_experiment
 
@@ -71,7 +71,7 @@ def replay(path: str | Path, out: str | Path | None = None, plots: bool = True) 
     # moved into place: no half-written report, the trace untouched
     work = Path(tempfile.mkdtemp(prefix=f".{out.name}.replay-", dir=out.parent))
     try:
-        write_report(report, records, work, plots=plots and status["status"] != "interrupted")
+        write_report(report, records, work, plots=plots and status["status"] != "interrupted", burst=first_burst(experiment))
         for name in PLOTS:
             if not (work / name).exists() and (out / name).exists():
                 (out / name).unlink()  # an earlier replay's plot would not match this report

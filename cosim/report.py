@@ -158,14 +158,32 @@ def report_markdown(report: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def write_report(report: dict[str, Any], records: list[LoopRecord], out: Path, plots: bool = True) -> None:
+def write_report(report: dict[str, Any], records: list[LoopRecord], out: Path, plots: bool = True,
+                 burst: tuple[float, float] | None = None) -> None:
+    """report.json, report.md and (``plots``) the figures; ``burst``: (start, duration) of
+    the first disturbance burst, for outputs.png's windows."""
     (out / "report.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
     (out / "report.md").write_text(report_markdown(report), encoding="utf-8")
     if plots and any(rec.t for rec in records):
-        write_plots(records, out)
+        write_plots(records, out, period=report.get("metrics_from"), burst=burst, end=report.get("simulated"))
 
 
-def write_plots(records: list[LoopRecord], out: Path, max_points: int = 20000) -> None:
+def plot_windows(end: float, period: float, burst: tuple[float, float] | None) -> list[tuple[str, float, float]]:
+    """(label, from, to) of outputs.png's windows: three reference periods at the start,
+    around the first disturbance burst inside the run (if any), at the end."""
+    width = min(3 * period, end)
+    windows = [("start", 0.0, width)]
+    if burst is not None and burst[0] < end:
+        lo, hi = max(0.0, burst[0] - period), min(end, burst[0] + burst[1] + period)
+        if lo >= width:
+            windows.append(("disturbance burst", lo, hi))
+    if end - width > windows[-1][2]:
+        windows.append(("end", end - width, end))
+    return windows
+
+
+def write_plots(records: list[LoopRecord], out: Path, max_points: int = 20000, period: float | None = None,
+                burst: tuple[float, float] | None = None, end: float | None = None) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -178,14 +196,42 @@ def write_plots(records: list[LoopRecord], out: Path, max_points: int = 20000) -
 
     n = len(records)
     series = [thin(rec) for rec in records]
-    fig, axes = plt.subplots(n, 1, figsize=(9, 2.2 * n + 0.6), sharex=True, squeeze=False)
-    for ax, rec, (t, r, y, _) in zip(axes[:, 0], records, series):
-        ax.plot(t, r, "k--", lw=0.8, label="reference r")
-        ax.plot(t, y, lw=0.9, label=f"{rec.name} output y")
-        ax.set_ylabel("y")
-        ax.legend(loc="upper right", fontsize=8)
-    axes[-1, 0].set_xlabel("time [s]")
-    fig.suptitle("Plant outputs and reference")
+    # outputs.png: r and y in windows of a few reference periods — the start, around the
+    # first disturbance burst, the end (where the adaptation has settled) — over a panel of
+    # |r − y| over the whole run, averaged per reference period, so that any duration reads
+    end = end or max(float(rec.t[-1]) for rec in records if rec.t)
+    P = period or end / 10
+    windows = plot_windows(end, P, burst)
+    fig = plt.figure(figsize=(4.2 * len(windows) + 1.0, 2.0 * n + 2.6))
+    grid = fig.add_gridspec(n + 1, len(windows), height_ratios=[1.0] * n + [1.1])
+    for i, (rec, (t, r, y, _)) in enumerate(zip(records, series)):
+        for j, (label, lo, hi) in enumerate(windows):
+            ax = fig.add_subplot(grid[i, j])
+            keep = (t >= lo) & (t <= hi)
+            ax.plot(t[keep], r[keep], "k--", lw=0.8, label="reference r")
+            ax.plot(t[keep], y[keep], lw=0.9, label=f"{rec.name} output y")
+            ax.set_xlim(lo, hi)
+            if i == 0:
+                ax.set_title(f"{label}: {lo:g}–{hi:g} s", fontsize=9)
+            if j == 0:
+                ax.set_ylabel(rec.name)
+            if i == 0 and j == len(windows) - 1:
+                ax.legend(loc="upper right", fontsize=7)
+    ax = fig.add_subplot(grid[n, :])
+    for rec, (t, r, y, _) in zip(records, series):
+        edges = np.arange(0.0, end + P, P)
+        idx = np.digitize(t, edges) - 1
+        e = np.abs(r - y)
+        sums, counts = np.bincount(idx, e, len(edges)), np.bincount(idx, None, len(edges))
+        ok = counts > 0
+        ax.plot(edges[ok] + P / 2, sums[ok] / counts[ok], lw=0.9, label=rec.name)
+    for label, lo, hi in windows:
+        ax.axvspan(lo, hi, color="0.9", zorder=0)
+    ax.set_xlim(0, end)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel(f"mean |r − y| per {P:g} s")
+    ax.legend(fontsize=7, ncol=min(n, 6))
+    fig.suptitle("Plant outputs and reference (windows shaded below), tracking error over the whole run")
     fig.tight_layout()
     fig.savefig(out / "outputs.png", dpi=110)
     plt.close(fig)
@@ -204,3 +250,14 @@ def write_plots(records: list[LoopRecord], out: Path, max_points: int = 20000) -
         fig.tight_layout()
         fig.savefig(out / fname, dpi=110)
         plt.close(fig)
+
+
+def first_burst(resolved: dict) -> tuple[float, float] | None:
+    """(start, duration) of the earliest disturbance burst of any loop (None: none), from the
+    experiment's JSON dump (the run's and the trace's ``experiment.resolved``)."""
+    bursts = [(lp["plant"].get("disturbance") or {}).get("bursts") for lp in resolved["loops"]]
+    bursts = [b for b in bursts if b]
+    if not bursts:
+        return None
+    b = min(bursts, key=lambda b: b["start"])
+    return (b["start"], b["duration"])

@@ -32,7 +32,7 @@ from .loop import ControllerNode, LoopRecord, PlantNode, WaveControllerNode, Wav
 from .models import ResolvedEndpoint, open_endpoint
 from .network_federate import ChannelFederate, NetworkFederate, PacketFederate
 from .packet_network import add_loop_flows, build_network
-from .report import build_report, report_header, write_report
+from .report import build_report, first_burst, report_header, write_report
 from .rti import RTI
 from .sampling import FixedSampling, SamplingClock, loop_phase
 from .streams import STREAM_DISTURBANCE, STREAM_NETWORK, rng
@@ -266,7 +266,7 @@ def run_experiment(
                 trace.write_json(trace.channel(STATUS_TOPIC, STATUS_SCHEMA), simulated, done)
                 trace.close()
             report = build_report(report_header(resolved), scenario.records, stats, simulated, status, error, adaptation, models)
-            write_report(report, scenario.records, work, plots=plots and status != "interrupted")
+            write_report(report, scenario.records, work, plots=plots and status != "interrupted", burst=first_burst(resolved))
         except BaseException:
             if trace is not None:
                 trace.close()

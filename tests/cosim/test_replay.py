@@ -199,3 +199,13 @@ def test_replay_errors_are_one_line_exit_2(tmp_path):
     with TraceWriter(tmp_path / "t.mcap", {"experiment": {"name": "x", "resolved": json.dumps(exp.model_dump(mode="json"))}}):
         pass
     one_line_error(cli("replay", tmp_path / "t.mcap", cwd=tmp_path), "no /network/stats message, written when a run ends")
+
+
+def test_outputs_png_windows_are_the_start_the_first_burst_and_the_end():
+    from cosim.report import plot_windows
+
+    assert plot_windows(180.0, 1.0, (15.0, 1.0)) == [("start", 0.0, 3.0), ("disturbance burst", 14.0, 17.0), ("end", 177.0, 180.0)]
+    assert plot_windows(180.0, 20.0, None) == [("start", 0.0, 60.0), ("end", 120.0, 180.0)]
+    assert plot_windows(2.0, 1.0, (15.0, 1.0)) == [("start", 0.0, 2.0)]  # a burst after the run's end is not shown
+    # a burst inside the start window is seen there; the end window does not overlap the start
+    assert plot_windows(5.0, 1.0, (1.0, 1.0)) == [("start", 0.0, 3.0)]

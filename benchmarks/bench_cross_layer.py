@@ -5,7 +5,7 @@ Issue 13's figures, full length (the tests run the same on shortened runs): the 
 prices, cold from T0 = 50 ms and from T0 = 5 ms, the model's prices × 0.25 and × 4 — and the
 grid (``experiments/paper/grid_optimal.yaml``, DCF) cold from T0 = 50 ms. Per loop: the final
 T (median over the last 20 % of the run), the settle time (within ±5 % of it and staying,
-:func:`cosim.cross_layer.settle_time`), the largest deviation from it after 30 s, the loss
+:func:`cosim.adaptation.cross_layer.settle_time`), the largest deviation from it after 30 s, the loss
 over the whole run and over its last third, the mean delay and the final D. Beside them the
 saturation knees the network itself gives (six packets per T through one channel: DCF
 Bianchi's S(6), max-weight six slots) and the model's optima for both capacity choices.
@@ -38,8 +38,8 @@ def starts(n_loops: int) -> dict[str, list[str]]:
 
 def run(path: Path, overrides: list[str], duration: float) -> list[dict]:
     """One run without writing anything: per loop what the module docstring lists."""
-    from cosim import cross_layer
-    from cosim.experiment import load_experiment
+    from cosim.adaptation import cross_layer
+    from cosim.scenario.experiment import load_experiment
     from cosim.run import build, load_models, simulate
 
     exp, _ = load_experiment(path, overrides + [f"duration={duration}", "trace.level=off"])
@@ -74,10 +74,10 @@ def knees() -> dict[str, float]:
 
 
 def model_optima() -> list[str]:
-    from cosim.delay_tuning import model_summary
-    from cosim.experiment import load_experiment
-    from cosim.optimization import network_model
-    from cosim.utility import utilities
+    from cosim.adaptation.delay_tuning import model_summary
+    from cosim.scenario.experiment import load_experiment
+    from cosim.adaptation.optimization import network_model
+    from cosim.analysis.utilities import utilities
 
     lines = []
     for mac in ("dcf", "maxweight"):

@@ -16,8 +16,8 @@ import statistics
 import time
 from pathlib import Path
 
-from cosim.experiment import load_experiment
-from cosim.packet_network import build_network
+from cosim.scenario.experiment import load_experiment
+from cosim.federates.packet_network import build_network
 from network.traffic import periodic
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -18,9 +18,9 @@ import time
 from contextlib import ExitStack
 from pathlib import Path
 
-from cosim.experiment import parse_experiment
+from cosim.scenario.experiment import parse_experiment
 from cosim.run import build, load_models, simulate
-from cosim.trace import LOOP_FORMAT, LOOP_SCHEMA, TraceWriter
+from cosim.output.trace import LOOP_FORMAT, LOOP_SCHEMA, TraceWriter
 
 EXPERIMENT = """
 name: bench_one_loop

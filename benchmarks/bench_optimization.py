@@ -1,7 +1,7 @@
 """Wall time of the centralized solvers (W^l, W1, W, Table I) and of one double-price iteration.
 
 Scenarios: the experiments' single hop and 3×4 grid (3 loops), and two synthetic 30-loop
-networks built with :func:`cosim.optimization.build_model`: ``grid30`` (a 6×10 grid, 200 m,
+networks built with :func:`cosim.adaptation.optimization.build_model`: ``grid30`` (a 6×10 grid, 200 m,
 each loop between two horizontal neighbours, 60 links) and ``random30`` (70 nodes uniform
 in 1500 m × 1000 m, seed 3, loops between nodes 2 hops apart where possible: ~100 links, a
 dense conflict graph, too many independent sets to list, so the solvers generate them and
@@ -23,17 +23,17 @@ from pathlib import Path
 import networkx as nx
 import numpy as np
 
-from cosim.delay_tuning import adjust_delay_requirements
-from cosim.double_price import DoublePrice, iterate
-from cosim.experiment import load_experiment
-from cosim.optimization import build_model, network_model, solve_W, solve_W1, solve_Wl
+from cosim.adaptation.delay_tuning import adjust_delay_requirements
+from cosim.adaptation.double_price import DoublePrice, iterate
+from cosim.scenario.experiment import load_experiment
+from cosim.adaptation.optimization import build_model, network_model, solve_W, solve_W1, solve_Wl
 from network.topology import Topology, grid, random_positions
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def utility():
-    from cosim.utility import utilities
+    from cosim.analysis.utilities import utilities
     return utilities(load_experiment(ROOT / "experiments" / "single_hop.yaml")[0])[0]
 
 

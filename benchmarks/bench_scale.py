@@ -30,9 +30,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from cosim.experiment import load_experiment, parse_experiment  # noqa: E402
+from cosim.scenario.experiment import load_experiment, parse_experiment  # noqa: E402
 from cosim.run import build, load_models, run_experiment, simulate  # noqa: E402
-from cosim.trace import TraceWriter  # noqa: E402
+from cosim.output.trace import TraceWriter  # noqa: E402
 
 SINGLE_HOP = ROOT / "experiments" / "single_hop.yaml"
 
@@ -83,12 +83,12 @@ def simulate_once(exp, profile: cProfile.Profile | None = None) -> tuple[float, 
 
 
 SUBSYSTEMS = [  # first match wins, on the profiled function's file
-    ("FMU", ("cosim/fmu.py", "cosim/ipesh.py", "scipy", "fmpy")),
-    ("network/MAC", ("network/", "cosim/network_federate.py")),
-    ("RTI", ("cosim/rti.py", "cosim/run.py")),
-    ("cross-layer", ("cosim/cross_layer.py", "cosim/double_price.py", "cosim/optimization.py", "cosim/utility.py")),
-    ("trace", ("cosim/trace.py", "mcap", "zstandard")),
-    ("loops (endpoints, wave, signals)", ("cosim/loop.py", "cosim/wave.py", "cosim/signals.py", "cosim/sampling.py")),
+    ("FMU", ("cosim/fmu/instance.py", "cosim/control/ipesh.py", "scipy", "fmpy")),
+    ("network/MAC", ("network/", "cosim/federates/network_federate.py")),
+    ("RTI", ("cosim/federates/rti.py", "cosim/run.py")),
+    ("cross-layer", ("cosim/adaptation/cross_layer.py", "cosim/adaptation/double_price.py", "cosim/adaptation/optimization.py", "cosim/control/utility.py")),
+    ("trace", ("cosim/output/trace.py", "mcap", "zstandard")),
+    ("loops (endpoints, wave, signals)", ("cosim/federates/loop.py", "cosim/control/wave.py", "cosim/federates/signals.py", "cosim/federates/sampling.py")),
 ]
 
 

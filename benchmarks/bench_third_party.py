@@ -41,9 +41,9 @@ def _job(args):
     if name in MORE:
         PLANTS[name] = (*MORE[name], {}, None)
 
-    from cosim.closed_loop import margins, tracking_error
-    from cosim.experiment import load_experiment
-    from cosim.linearize import linearize
+    from cosim.analysis.closed_loop import margins, tracking_error
+    from cosim.scenario.experiment import load_experiment
+    from cosim.fmu.linearize import linearize
     from cosim.run import run_experiment
 
     path, u, y, params, _ = PLANTS[name]

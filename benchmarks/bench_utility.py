@@ -1,4 +1,4 @@
-"""Cost of the utility function (cosim.utility): building a LoopUtility, and per call U, dU,
+"""Cost of the utility function (cosim.control.utility): building a LoopUtility, and per call U, dU,
 dU_inv (the online algorithm calls dU_inv every update for every loop; goal ≤ 20 µs).
 
     python benchmarks/bench_utility.py [--repeat 5] [--calls 20000]
@@ -19,7 +19,7 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from cosim.utility import LoopUtility  # noqa: E402
+from cosim.control.utility import LoopUtility  # noqa: E402
 
 PLANT = ([[0.0]], [[1.0]], [[0.3413]], [[0.0]], [[1.0]])  # robot_joint
 PI = ([[0.0]], [[1.0]], [[32.1]], [[8.2]])  # pi_controller

@@ -12,12 +12,12 @@ import sys
 import time
 from pathlib import Path
 
-from .errors import ConfigError, CosimError
+from cosim.errors import ConfigError, CosimError
 
 
 def _run(args: argparse.Namespace) -> int:
-    from .experiment import check_network, load_experiment
-    from .run import run_experiment
+    from cosim.scenario.experiment import check_network, load_experiment
+    from cosim.run import run_experiment
 
     overrides = list(args.set or [])
     if args.seed is not None:
@@ -31,7 +31,7 @@ def _run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("runs") / experiment.name
     live = None
     if args.live:
-        from .live import LivePublisher
+        from cosim.output.live import LivePublisher
 
         live = LivePublisher(port=args.port)
         print(f"cosim: live view on {live.url} (Foxglove / Lichtblick: open a WebSocket connection)", file=sys.stderr)
@@ -72,8 +72,8 @@ def _run(args: argparse.Namespace) -> int:
 def _network(args: argparse.Namespace) -> int:
     import json
 
-    from .experiment import check_network, load_experiment
-    from .packet_network import network_study
+    from cosim.scenario.experiment import check_network, load_experiment
+    from cosim.federates.packet_network import network_study
 
     overrides = list(args.set or [])
     experiment, _ = load_experiment(args.experiment, overrides, force=args.force)
@@ -101,8 +101,9 @@ def _network(args: argparse.Namespace) -> int:
 def _utility(args: argparse.Namespace) -> int:
     import json
 
-    from .experiment import load_experiment
-    from .utility import concavity, plot_utility, utilities, utility_table
+    from cosim.scenario.experiment import load_experiment
+    from cosim.control.utility import concavity
+    from cosim.analysis.utilities import plot_utility, utilities, utility_table
 
     experiment, _ = load_experiment(args.experiment, list(args.set or []))
     periods = None
@@ -124,8 +125,8 @@ def _utility(args: argparse.Namespace) -> int:
     us = utilities(experiment)
     summaries = {}
     if model:
-        from .delay_tuning import model_summary
-        from .optimization import network_model
+        from cosim.adaptation.delay_tuning import model_summary
+        from cosim.adaptation.optimization import network_model
 
         for kind in ("nominal", "calibrated"):
             if sys.stderr.isatty():  # Table I on a multi-hop model takes tens of W1 solves: say what is running
@@ -136,7 +137,7 @@ def _utility(args: argparse.Namespace) -> int:
             table["network_model"] = {"default": experiment.adaptation.capacity, **summaries}
         print(json.dumps(table, indent=2))
         return 0
-    from .closed_loop import margins
+    from cosim.analysis.closed_loop import margins
 
     for i, u in enumerate(us):
         c = concavity(u)
@@ -180,10 +181,10 @@ def _utility(args: argparse.Namespace) -> int:
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from .replay import default_out, replay
+    from cosim.output.replay import default_out, replay
 
     if args.play:
-        from .live import LivePublisher, play
+        from cosim.output.live import LivePublisher, play
 
         try:
             rate = float(args.rate)
@@ -205,7 +206,7 @@ def _replay(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from .compare import paper_report
+    from cosim.output.compare import paper_report
 
     result = paper_report(args.run_dirs, Path(args.out))
     print(result.markdown)
@@ -216,7 +217,7 @@ def _report(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from .sweep import run_sweep
+    from cosim.sweep import run_sweep
 
     start = time.perf_counter()
     result = run_sweep(args.sweep, out=args.out, workers=args.workers, scheduler=args.scheduler, progress=not args.quiet,
@@ -239,7 +240,7 @@ def _sweep(args: argparse.Namespace) -> int:
 def _inspect(args: argparse.Namespace) -> int:
     import json
 
-    from .inspect_fmu import describe, format_text
+    from cosim.fmu.inspect_fmu import describe, format_text
 
     info = describe(args.fmu)
     print(json.dumps(info, indent=2, default=str) if args.json else format_text(info))
@@ -270,7 +271,7 @@ def parser() -> argparse.ArgumentParser:
                      help="override any field by its dotted path, e.g. loops.0.sampling.period=0.01 (repeatable)")
     run.add_argument("-q", "--quiet", action="store_true", help="no progress bar, no summary")
     run.add_argument("--force", action="store_true", help="run even if the estimated wall time, memory or trace size "
-                     "exceeds the limits (24 h, 16 GB, 100 GB; cosim.budget)")
+                     "exceeds the limits (24 h, 16 GB, 100 GB; cosim.scenario.budget)")
     run.add_argument("--network-from", metavar="TRACE", help="replace the network by the per-packet delays and losses "
                      "recorded in TRACE (trace.level=packets), matched by flow and sequence number")
     run.add_argument("--live", action="store_true", help="publish the trace while simulating on a Foxglove WebSocket (127.0.0.1)")

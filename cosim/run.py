@@ -24,21 +24,21 @@ import yaml
 
 from network import FixedChannel, IdealChannel
 
-from .errors import CosimError, SimulationError
-from .experiment import Experiment
-from .fmu import FMUModel
-from .cross_layer import AdaptiveSampling, CrossLayerFederate, LoopState
-from .loop import ControllerNode, LoopRecord, PlantNode, WaveControllerNode, WavePlantNode, _Port, _ProbePort
-from .models import ResolvedEndpoint, open_endpoint
-from .network_federate import ChannelFederate, NetworkFederate, PacketFederate
-from .packet_network import add_loop_flows, build_network
-from .report import build_report, first_burst, report_header, write_report
-from .rti import RTI
-from .sampling import FixedSampling, SamplingClock, loop_phase
-from .streams import STREAM_DISTURBANCE, STREAM_NETWORK, rng
-from .signals import ReferenceSignal, WhiteNoise
-from .wave import ControllerSide, PlantSide
-from .trace import (LOOP_FORMAT, LOOP_SCHEMA, LOOP_TOPIC, PACKET_FORMAT, PACKET_SCHEMA, PACKET_TOPIC, STATS_SCHEMA,
+from cosim.errors import CosimError, SimulationError
+from cosim.scenario.experiment import Experiment
+from cosim.fmu.instance import FMUModel
+from cosim.adaptation.cross_layer import AdaptiveSampling, CrossLayerFederate, LoopState
+from cosim.federates.loop import ControllerNode, LoopRecord, PlantNode, WaveControllerNode, WavePlantNode, _Port, _ProbePort
+from cosim.fmu.models import ResolvedEndpoint, open_endpoint
+from cosim.federates.network_federate import ChannelFederate, NetworkFederate, PacketFederate
+from cosim.federates.packet_network import add_loop_flows, build_network
+from cosim.output.report import build_report, first_burst, report_header, write_report
+from cosim.federates.rti import RTI
+from cosim.federates.sampling import FixedSampling, SamplingClock, loop_phase
+from cosim.federates.streams import STREAM_DISTURBANCE, STREAM_NETWORK, rng
+from cosim.federates.signals import ReferenceSignal, WhiteNoise
+from cosim.control.wave import ControllerSide, PlantSide
+from cosim.output.trace import (LOOP_FORMAT, LOOP_SCHEMA, LOOP_TOPIC, PACKET_FORMAT, PACKET_SCHEMA, PACKET_TOPIC, STATS_SCHEMA,
                     STATS_TOPIC, STATUS_SCHEMA, STATUS_TOPIC, TraceWriter, package_versions)
 
 
@@ -66,9 +66,9 @@ def load_models(experiment: Experiment, stack: ExitStack) -> list[tuple[tuple[FM
     """Build or load every FMU and check its variables; raises CosimError on bad input.
 
     With wave variables the outputs also include the states x[1..n]: the b blocks need the
-    IPESH response C_d x(k) of each side (:class:`cosim.loop._Port`).
+    IPESH response C_d x(k) of each side (:class:`cosim.federates.loop._Port`).
     """
-    from .closed_loop import check_stable
+    from cosim.analysis.closed_loop import check_stable
 
     pairs = []
     for i, loop in enumerate(experiment.loops):
@@ -85,7 +85,7 @@ def load_models(experiment: Experiment, stack: ExitStack) -> list[tuple[tuple[FM
 def linear_models(experiment: Experiment, pairs) -> dict | None:
     """The linear model and operating point each third-party plant was run with (wave
     variables, utility), per loop, for ``report.json``; None when every plant is built in."""
-    from .models import linear_model
+    from cosim.fmu.models import linear_model
 
     out = {}
     for loop, ((_, ep), _) in zip(experiment.loops, pairs):
@@ -104,7 +104,7 @@ def build(experiment: Experiment, pairs: list[tuple[FMUModel, FMUModel]], trace:
     """Assemble the federates; ``check_only`` stops before the cross-layer algorithm (whose
     utilities and model solves cost a fraction of a second; an input error there still
     leaves ``out`` untouched, see :func:`run_experiment`). ``network_from`` (a
-    :class:`cosim.trace_network.RecordedNetwork`) replaces the network by a recorded one."""
+    :class:`cosim.output.trace_network.RecordedNetwork`) replaces the network by a recorded one."""
     rti = RTI()
     net = experiment.network
     on_packet = None
@@ -115,7 +115,7 @@ def build(experiment: Experiment, pairs: list[tuple[FMUModel, FMUModel]], trace:
             _w(_c, t, _f % (t, event.encode(), flow.encode(), seq, delay, reason.encode(), link.encode()))
 
     if network_from is not None:
-        from .trace_network import TraceNetworkFederate
+        from cosim.output.trace_network import TraceNetworkFederate
 
         network = TraceNetworkFederate(rti, network_from, on_packet)
     elif net.kind == "packet":
@@ -178,9 +178,9 @@ def build(experiment: Experiment, pairs: list[tuple[FMUModel, FMUModel]], trace:
 def build_cross_layer(experiment: Experiment, network, adaptive, trace) -> CrossLayerFederate:
     """The online algorithm for the adaptive loops: utilities, and D_h from Table I's start
     (the W^l bound D^l on the model of the network that runs, ``adaptation.capacity``)."""
-    from .delay_tuning import delay_lower_bound
-    from .optimization import network_model
-    from .utility import utilities
+    from cosim.adaptation.delay_tuning import delay_lower_bound
+    from cosim.adaptation.optimization import network_model
+    from cosim.analysis.utilities import utilities
 
     utility = utilities(experiment)
     model = network_model(experiment)
@@ -212,15 +212,15 @@ def run_experiment(
     into ``out``; return the report. Bad input raises :class:`CosimError` before ``out`` is
     touched; a failure during the run is reported in the files and re-raised.
 
-    ``live``: a :class:`cosim.live.LivePublisher` that gets every trace message as it is
+    ``live``: a :class:`cosim.output.live.LivePublisher` that gets every trace message as it is
     written (the caller closes it).
     ``network_from``: a trace recorded at level ``packets``, whose per-packet delays and
-    losses replace the network (:mod:`cosim.trace_network`)."""
+    losses replace the network (:mod:`cosim.output.trace_network`)."""
     out = Path(out)
     check_out_dir(out)
     recorded = None
     if network_from is not None:
-        from .trace_network import load_recorded_network
+        from cosim.output.trace_network import load_recorded_network
 
         recorded = load_recorded_network(network_from, experiment)
     with ExitStack() as stack:
@@ -241,8 +241,8 @@ def run_experiment(
                     "versions": package_versions(),
                 }
                 trace = stack.enter_context(TraceWriter(work / "trace.mcap", meta))
-            if live is not None:  # every message to the viewers too (cosim.live)
-                from .live import Tee
+            if live is not None:  # every message to the viewers too (cosim.output.live)
+                from cosim.output.live import Tee
 
                 trace = Tee(trace, live) if trace is not None else Tee(live)
             scenario = build(experiment, pairs, trace, network_from=recorded)

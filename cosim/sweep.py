@@ -13,7 +13,7 @@ seeds: [1, 2, 3]                   # optional: crossed with the rest
 plot: {x: loops.0.sampling.period, y: tracking_error}
 ```
 
-Every variant is validated by :func:`cosim.experiment.load_experiment` before anything
+Every variant is validated by :func:`cosim.scenario.experiment.load_experiment` before anything
 runs. Each runs :func:`cosim.run.run_experiment` into ``OUT/vNNN-<overrides>/`` and leaves
 ``variant.json`` (its overrides, the resolved experiment, status, error, wall time) beside
 the run's files; a variant whose directory holds a completed run of the same resolved
@@ -48,8 +48,8 @@ from typing import Annotated, Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from .errors import ConfigError, CosimError
-from .locations import yaml_line
+from cosim.errors import ConfigError, CosimError
+from cosim.scenario.locations import yaml_line
 
 METRICS = ("tracking_error", "sampling_time", "delay", "loss", "utilization")
 VARIANT_FILE = "variant.json"
@@ -176,8 +176,8 @@ def _describe(error: ValidationError, filename: str, root: yaml.Node | None) -> 
 
 def load_sweep(path: str | Path, force: bool = False) -> Sweep:
     """Read and check a sweep file and every variant's experiment; raises ConfigError.
-    ``force``: skip the resource budget (:mod:`cosim.budget`), as ``cosim run --force``."""
-    from .experiment import load_experiment
+    ``force``: skip the resource budget (:mod:`cosim.scenario.budget`), as ``cosim run --force``."""
+    from cosim.scenario.experiment import load_experiment
 
     path = Path(path)
     try:
@@ -283,7 +283,7 @@ def _dir_name(index: int, width: int, pairs: list[str], limit: int = 100) -> str
 def _mkstemp(path: Path, suffix: str = "") -> tuple[int, str]:
     """A temporary file beside ``path`` to be renamed over it, with the permissions a plain
     ``open`` would give (mkstemp's are 0600: a shared sweep directory would hide its table)."""
-    from .run import umask
+    from cosim.run import umask
 
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
     os.fchmod(fd, 0o666 & ~umask())
@@ -304,7 +304,7 @@ def _write_json(path: Path, data: Any) -> None:
 
 def _clear_variant_dir(out: Path) -> None:
     """Remove an earlier (stale or failed) run of this variant, and nothing else."""
-    from .run import RUN_FILES
+    from cosim.run import RUN_FILES
 
     if not out.exists():
         return
@@ -320,8 +320,8 @@ def run_variant(task: dict[str, Any]) -> dict[str, Any]:
     Top level and on plain dicts so that a process pool and Dask can pickle it. Never
     raises for a failed run: its status and one-line error are in the returned record.
     """
-    from .experiment import load_experiment
-    from .run import run_experiment
+    from cosim.scenario.experiment import load_experiment
+    from cosim.run import run_experiment
 
     global _running
     out = Path(task["dir"])

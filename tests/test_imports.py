@@ -72,3 +72,27 @@ def test_network_and_fmus_import_nothing_of_cosim():
             assert target.split(".")[0] != "cosim", f"{mod} imports {target}"
     assert not any(t.split(".")[0] == "cosim" or t.split(".")[0] == "network"
                    for m, t in graph.edges if m.split(".")[0] == "fmus")
+
+
+# cosim's layers, lowest first; a module may import its own layer and the ones below
+LAYERS = [["errors"], ["scenario"], ["control"], ["fmu"], ["federates"], ["analysis"], ["adaptation", "output"],
+          ["run"], ["sweep"], ["cli"]]
+
+
+def layer_of(module: str) -> int | None:
+    parts = module.split(".")
+    if parts[0] != "cosim" or len(parts) == 1:
+        return None
+    return next(i for i, names in enumerate(LAYERS) if parts[1] in names)
+
+
+def test_every_module_belongs_to_a_layer_and_imports_only_downward():
+    graph = import_graph()
+    for mod in graph:
+        if mod.startswith("cosim."):
+            assert layer_of(mod) is not None, mod
+    upward = [(a, b) for a, b in graph.edges
+              if layer_of(a) is not None and layer_of(b) is not None and layer_of(b) > layer_of(a)]
+    sideways = [(a, b) for a, b in graph.edges if layer_of(a) is not None and layer_of(a) == layer_of(b)
+                and a.split(".")[1] != b.split(".")[1]]  # adaptation and output do not import each other
+    assert not upward and not sideways, f"upward: {upward}; sideways: {sideways}"

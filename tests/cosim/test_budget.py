@@ -1,4 +1,4 @@
-"""The resource budget (cosim/budget.py): absurd experiments are refused up front with an
+"""The resource budget (cosim/scenario/budget.py): absurd experiments are refused up front with an
 estimate, ``--force`` lets them through, the bundled experiments pass, and the estimate is
 near the measured wall time."""
 
@@ -9,10 +9,10 @@ from pathlib import Path
 
 import pytest
 
-from cosim import budget
+from cosim.scenario import budget
 from cosim.cli import main
 from cosim.errors import ConfigError
-from cosim.experiment import load_experiment, parse_experiment
+from cosim.scenario.experiment import load_experiment, parse_experiment
 
 ROOT = Path(__file__).resolve().parents[2]
 IDEAL = (ROOT / "experiments" / "one_loop_ideal.yaml").read_text()

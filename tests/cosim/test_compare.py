@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.compare import paper_report
+from cosim.output.compare import paper_report
 from cosim.errors import CosimError
-from cosim.experiment import load_experiment
+from cosim.scenario.experiment import load_experiment
 from cosim.run import run_experiment
 
 from .test_run import cli

@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.cross_layer import RelativeStep, settle_time
-from cosim.experiment import load_experiment
+from cosim.adaptation.cross_layer import RelativeStep, settle_time
+from cosim.scenario.experiment import load_experiment
 from cosim.run import build, load_models, simulate
 from network.analysis import bianchi
 from network.phy80211 import Timing
@@ -43,7 +43,7 @@ def knee(mac: str) -> float:
     0.25 ms steps above saturation) at which the network alone — every loop two periodic
     flows — keeps the 95th percentile of the delay below T (the paper's "delay should not
     exceed one sampling time"; its optimum is the knee of its ns-2 network, delay ≈ T)."""
-    from cosim.packet_network import network_study
+    from cosim.federates.packet_network import network_study
 
     exp, _ = load_experiment(SINGLE, [f"network.mac={mac}"])
     periods = [SATURATION[mac] + 0.00025 * k for k in range(1, 13)]

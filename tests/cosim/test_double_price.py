@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from cosim.double_price import (BETA, GAMMA, DoublePrice, flow_price_update, iterate, iterations_to,
+from cosim.adaptation.double_price import (BETA, GAMMA, DoublePrice, flow_price_update, iterate, iterations_to,
                                 link_price_update, margin_from_prices, rate_from_price, step_sizes)
-from cosim.optimization import QueueDelay, solve_W1
+from cosim.adaptation.optimization import QueueDelay, solve_W1
 
 from .test_optimization import MIXED, ExpU, grid, loop_utilities, single  # noqa: F401  (fixtures)
 

@@ -8,7 +8,7 @@ import shutil
 from fmpy import extract, instantiate_fmu, read_model_description
 
 from cosim.errors import FMUError, SimulationError
-from cosim.fmu import FMUModel
+from cosim.fmu.instance import FMUModel
 from cosim.run import run_experiment
 from fmus import build_fmu, lti_start_values
 

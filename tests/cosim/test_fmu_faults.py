@@ -20,8 +20,8 @@ from mcap.records import Channel, Message
 from mcap.stream_reader import StreamReader
 
 from cosim.errors import ConfigError, SimulationError
-from cosim.experiment import parse_experiment
-from cosim.isolated import IsolatedFMU
+from cosim.scenario.experiment import parse_experiment
+from cosim.fmu.isolated import IsolatedFMU
 from cosim.run import run_experiment
 from fmus import build_fmu, lti_start_values
 
@@ -143,7 +143,7 @@ def test_isolated_results_equal_in_process_results(tmp_path, temp_root):
 
 
 def test_isolated_model_matches_the_in_process_model_and_dies_with_its_parent(tmp_path, temp_root):
-    from cosim.fmu import FMUModel
+    from cosim.fmu.instance import FMUModel
 
     start = lti_start_values([[-0.5, 1.0], [-1.0, -0.2]], [[0.0], [1.0]], [[1.0, 0.5]], [[0.1]])
     models = [cls(build_fmu(3), ["u[1]"], ["y[1]", "y_avg[1]", "x[1]"], start, label="p") for cls in (FMUModel, IsolatedFMU)]
@@ -164,7 +164,7 @@ def test_isolated_model_matches_the_in_process_model_and_dies_with_its_parent(tm
         m.close()
     assert child.poll() is not None and list(temp_root.iterdir()) == []
     # a parent killed outright takes its FMU processes along (no orphans)
-    script = ("import sys, time; from cosim.isolated import IsolatedFMU; from fmus import build_fmu, lti_start_values\n"
+    script = ("import sys, time; from cosim.fmu.isolated import IsolatedFMU; from fmus import build_fmu, lti_start_values\n"
               "m = IsolatedFMU(build_fmu(2), ['u[1]'], ['y[1]'], lti_start_values([[0.0]], [[1.0]], [[1.0]]))\n"
               "print(m._proc.pid, flush=True); time.sleep(60)\n")
     parent = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True, cwd=ROOT)

@@ -21,7 +21,7 @@ from mcap.reader import make_reader
 
 from cosim.run import RUN_FILES
 from cosim.sweep import VARIANT_FILE
-from cosim.trace import JsonDecoderFactory
+from cosim.output.trace import JsonDecoderFactory
 
 ROOT = Path(__file__).resolve().parents[2]
 COSIM = [sys.executable, "-m", "cosim.cli"]

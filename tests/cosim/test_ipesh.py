@@ -1,4 +1,4 @@
-"""cosim.ipesh against the project's LTI FMU, and its A = 0 limits.
+"""cosim.control.ipesh against the project's LTI FMU, and its A = 0 limits.
 
 Independent truth: the FMU's C core integrates x' = A x + B u over a doStep and averages
 y = C x + D u over it by its own block matrix exponential; its ``y_avg`` is the IPESH
@@ -8,8 +8,8 @@ output ȳ(k) = C_d x(k) + D_d u(k), its ``x`` the state Φ x(k) + Γ u(k) (paper
 import numpy as np
 import pytest
 
-from cosim.fmu import FMUModel
-from cosim.ipesh import IPESHCache, integrals, ipesh
+from cosim.fmu.instance import FMUModel
+from cosim.control.ipesh import IPESHCache, integrals, ipesh
 from fmus import build_fmu, lti_start_values
 
 TOL = 1e-12

@@ -8,8 +8,8 @@ import networkx as nx
 import pytest
 
 from cosim.errors import ConfigError
-from cosim.experiment import load_experiment, parse_experiment
-from cosim.network_checks import build_topology
+from cosim.scenario.experiment import load_experiment, parse_experiment
+from cosim.scenario.network_checks import build_topology
 from cosim.run import run_experiment
 
 LARGE = Path(__file__).resolve().parents[2] / "experiments" / "large"
@@ -134,7 +134,7 @@ def test_the_network_running_ahead_changes_nothing(tmp_path, monkeypatch):
     each event on its own (no lookahead) must give the same report and trace, byte for byte."""
     from mcap.reader import make_reader
 
-    from cosim.rti import RTI
+    from cosim.federates.rti import RTI
 
     def run(name):
         exp, _ = load_experiment(LARGE.parent / "single_hop.yaml", ["network.mac=dcf", "duration=8", "trace.level=packets"])

@@ -9,13 +9,13 @@ from pathlib import Path
 import pytest
 
 from cosim.errors import ConfigError
-from cosim.experiment import load_experiment
+from cosim.scenario.experiment import load_experiment
 from cosim.run import run_experiment
 
 foxglove = pytest.importorskip("foxglove")
 websockets = pytest.importorskip("websockets")
 
-from cosim.live import LivePublisher, Tee, play  # noqa: E402
+from cosim.output.live import LivePublisher, Tee, play  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 SCHEMA = {"type": "object", "properties": {"t": {"type": "number"}, "y": {"type": "number"}}}

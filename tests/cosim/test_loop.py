@@ -3,7 +3,7 @@
 Independent truth: for the robot joint (A=0, B=1, C=Cp) and the PI controller, the IPESH
 recursion is x(k+1) = x(k) + T_k·input, controller output Cc·x_c + (Dc + Cc·T_k/2)·e_k —
 no FMU, no RTI. The co-simulation must reproduce it for any sequence of sampling times,
-with the packet-use rule of cosim.loop (newest sample that arrived by the instant).
+with the packet-use rule of cosim.federates.loop (newest sample that arrived by the instant).
 """
 
 from contextlib import ExitStack
@@ -11,8 +11,8 @@ from contextlib import ExitStack
 import numpy as np
 import pytest
 
-from cosim.experiment import parse_experiment
-from cosim.loop import PlantNode
+from cosim.scenario.experiment import parse_experiment
+from cosim.federates.loop import PlantNode
 from cosim.run import build, load_models, simulate
 
 Cp, Cc, Dc = 0.3413, 32.1, 8.2

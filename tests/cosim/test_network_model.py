@@ -22,10 +22,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.delay_tuning import adjust_delay_requirements, model_summary, solve_W_both
-from cosim.experiment import load_experiment
-from cosim.optimization import build_model, network_model, solve_W, solve_W1, solve_Wl
-from cosim.network_checks import build_topology, loop_nodes
+from cosim.adaptation.delay_tuning import adjust_delay_requirements, model_summary, solve_W_both
+from cosim.scenario.experiment import load_experiment
+from cosim.adaptation.optimization import build_model, network_model, solve_W, solve_W1, solve_Wl
+from cosim.scenario.network_checks import build_topology, loop_nodes
 
 from .test_optimization import MIXED, ExpU
 
@@ -170,7 +170,7 @@ def test_solvers_with_unequal_capacities_against_truth():
 
 
 def test_double_price_with_unequal_capacities_reaches_W1():
-    from cosim.double_price import iterate, iterations_to
+    from cosim.adaptation.double_price import iterate, iterations_to
 
     m, _ = single_hop_unequal()
     D = [0.03, 0.04, 0.035]

@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.delay_tuning import adjust_delay_requirements, delay_lower_bound, solve_W_both
-from cosim.experiment import load_experiment
-from cosim.optimization import ProfiledDelay, QueueDelay, network_model, solve_W, solve_W1, solve_Wl
+from cosim.adaptation.delay_tuning import adjust_delay_requirements, delay_lower_bound, solve_W_both
+from cosim.scenario.experiment import load_experiment
+from cosim.adaptation.optimization import ProfiledDelay, QueueDelay, network_model, solve_W, solve_W1, solve_Wl
 
 ROOT = Path(__file__).resolve().parents[2]
 L, C = 2080.0, 2e6
@@ -77,7 +77,7 @@ def grid():
 @pytest.fixture(scope="module")
 def loop_utilities():
     """The project's utility (eq. 13) of the single-hop experiment's loops, if it is there."""
-    utility = pytest.importorskip("cosim.utility")
+    utility = pytest.importorskip("cosim.analysis.utilities")
     return utility.utilities(load_experiment(ROOT / "experiments" / "single_hop.yaml")[0])
 
 

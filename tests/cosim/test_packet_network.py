@@ -6,8 +6,8 @@ from pathlib import Path
 import pytest
 
 from cosim.errors import ConfigError
-from cosim.experiment import load_experiment, parse_experiment
-from cosim.packet_network import network_study
+from cosim.scenario.experiment import load_experiment, parse_experiment
+from cosim.federates.packet_network import network_study
 from cosim.run import run_experiment
 
 from .test_run import messages

@@ -1,4 +1,4 @@
-"""Discrete passivity (cosim.passivity): what IPESH preserves and what a plain ZOH loses.
+"""Discrete passivity (cosim.control.passivity): what IPESH preserves and what a plain ZOH loses.
 
 Independent truths: closed forms on the unit circle. The IPESH joint is
 0.3413 T (z + 1)/(2 (z − 1)) with Re H ≡ 0 (lossless); the ZOH joint with an end-of-step
@@ -10,8 +10,8 @@ import math
 import numpy as np
 import pytest
 
-from cosim.ipesh import Discrete, ipesh
-from cosim.passivity import (check_ipesh_passivity, circle_poles, is_passive, passivity_margin, transfer, zoh)
+from cosim.control.ipesh import Discrete, ipesh
+from cosim.control.passivity import (check_ipesh_passivity, circle_poles, is_passive, passivity_margin, transfer, zoh)
 
 PERIODS = np.geomspace(1e-3, 1.0, 30)
 JOINT = ([[0.0]], [[1.0]], [[0.3413]], [[0.0]])

@@ -18,9 +18,9 @@ import numpy as np
 import pytest
 
 from cosim.cli import main
-from cosim.closed_loop import margins, tracking_error
-from cosim.experiment import load_experiment
-from cosim.linearize import linearize, max_relative_error
+from cosim.analysis.closed_loop import margins, tracking_error
+from cosim.scenario.experiment import load_experiment
+from cosim.fmu.linearize import linearize, max_relative_error
 from cosim.run import run_experiment
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -190,7 +190,7 @@ def test_an_fmu_that_sets_the_c_locale_does_not_change_pythons_file_encoding():
     (Python's default encoding for every file it opens) is put back."""
     import locale
 
-    from cosim.fmu import FMUModel
+    from cosim.fmu.instance import FMUModel
 
     before = locale.getpreferredencoding(False)
     path, u, y, _, _ = PLANTS["Dymola 2022x FMI 2 SpringPendulumExtForce1D"]
@@ -200,7 +200,7 @@ def test_an_fmu_that_sets_the_c_locale_does_not_change_pythons_file_encoding():
 
 
 def test_the_report_records_the_operating_point_and_the_linear_model(tmp_path):
-    from cosim.replay import replay
+    from cosim.output.replay import replay
 
     exp, _ = load_experiment(ROOT / "experiments" / "single_hop.yaml",
                              overrides("Dymola 2022x FMI 2 SpringPendulumExtForce1D", 2.0)[:-1] + ["trace.level=signals"])

@@ -11,10 +11,10 @@ import jsonschema
 import pytest
 from mcap.reader import make_reader
 
-from cosim.experiment import load_experiment, parse_experiment
-from cosim.replay import replay
+from cosim.scenario.experiment import load_experiment, parse_experiment
+from cosim.output.replay import replay
 from cosim.run import run_experiment
-from cosim.trace import JsonDecoderFactory, TraceWriter
+from cosim.output.trace import JsonDecoderFactory, TraceWriter
 
 ROOT = Path(__file__).resolve().parents[2]
 COSIM = [sys.executable, "-m", "cosim.cli"]
@@ -202,7 +202,7 @@ def test_replay_errors_are_one_line_exit_2(tmp_path):
 
 
 def test_outputs_png_windows_are_the_start_the_first_burst_and_the_end():
-    from cosim.report import plot_windows
+    from cosim.output.report import plot_windows
 
     assert plot_windows(180.0, 1.0, (15.0, 1.0)) == [("start", 0.0, 3.0), ("disturbance burst", 14.0, 17.0), ("end", 177.0, 180.0)]
     assert plot_windows(180.0, 20.0, None) == [("start", 0.0, 60.0), ("end", 120.0, 180.0)]

@@ -4,7 +4,7 @@ import random
 
 import pytest
 
-from cosim.rti import RTI, CausalityError
+from cosim.federates.rti import RTI, CausalityError
 
 
 class Ticker:

@@ -4,9 +4,9 @@ from pathlib import Path
 
 import pytest
 
-from cosim.experiment import parse_experiment
-from cosim.packet_network import network_study
-from cosim.sampling import FixedSampling, SamplingClock, loop_phase
+from cosim.scenario.experiment import parse_experiment
+from cosim.federates.packet_network import network_study
+from cosim.federates.sampling import FixedSampling, SamplingClock, loop_phase
 
 ROOT = Path(__file__).resolve().parents[2]
 SINGLE_HOP = (ROOT / "experiments" / "single_hop.yaml").read_text()

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from cosim.experiment import Bursts, Reference
-from cosim.signals import ReferenceSignal, WhiteNoise
+from cosim.scenario.experiment import Bursts, Reference
+from cosim.federates.signals import ReferenceSignal, WhiteNoise
 
 
 def test_reference_time_and_per_sample_forms():

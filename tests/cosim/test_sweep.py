@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from cosim.experiment import load_experiment
+from cosim.scenario.experiment import load_experiment
 from cosim.run import run_experiment
 from cosim.sweep import load_sweep, run_sweep
 

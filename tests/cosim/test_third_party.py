@@ -25,12 +25,13 @@ pythonfmu = pytest.importorskip("pythonfmu")
 
 from cosim.cli import main  # noqa: E402
 from cosim.errors import ConfigError, CosimError, FMUError  # noqa: E402
-from cosim.experiment import parse_experiment  # noqa: E402
-from cosim.fmu import FMUModel  # noqa: E402
-from cosim.inspect_fmu import describe, format_text  # noqa: E402
-from cosim.linearize import linearize, max_relative_error  # noqa: E402
-from cosim.models import open_endpoint, resolve  # noqa: E402
-from cosim.utility import TableUtility, loop_utility  # noqa: E402
+from cosim.scenario.experiment import parse_experiment  # noqa: E402
+from cosim.fmu.instance import FMUModel  # noqa: E402
+from cosim.fmu.inspect_fmu import describe, format_text  # noqa: E402
+from cosim.fmu.linearize import linearize, max_relative_error  # noqa: E402
+from cosim.fmu.models import open_endpoint, resolve  # noqa: E402
+from cosim.control.utility import TableUtility  # noqa: E402
+from cosim.analysis.utilities import loop_utility
 
 # Each FMU has its own module and class name: pythonfmu runs the first-loaded code of a name.
 PENDULUM = '''
@@ -422,7 +423,7 @@ def test_scales_enter_the_linear_model_and_the_signals(fmus):
 
 
 def test_utility_of_a_third_party_plant_is_that_of_its_analytic_model(fmus):
-    from cosim.utility import LoopUtility
+    from cosim.control.utility import LoopUtility
 
     text = experiment_yaml(f"fmu: {fmus['motor']}, input: V, output: speed, states: [speed, current]", kp=100, ki=200,
                            period_ref=10, amplitude=1, policy="adaptive", T=0.01)

@@ -1,4 +1,4 @@
-"""The utility function U(z) = RMS_continuous / RMS_discrete(T) (cosim.utility, eq. 13).
+"""The utility function U(z) = RMS_continuous / RMS_discrete(T) (cosim.control.utility, eq. 13).
 
 Independent truths:
 * RMS_discrete: a Monte-Carlo simulation of the sampled-data loop, vectorised over many
@@ -20,9 +20,9 @@ import numpy as np
 import pytest
 
 from cosim.errors import ConfigError
-from cosim.experiment import parse_experiment
-from cosim.utility import (LoopUtility, concavity, continuous_rms, discrete_rms, loop_utility, plot_utility, utilities,
-                           utility, utility_table)
+from cosim.scenario.experiment import parse_experiment
+from cosim.control.utility import LoopUtility, concavity, continuous_rms, discrete_rms, utility
+from cosim.analysis.utilities import loop_utility, plot_utility, utilities, utility_table
 
 Cp, Cc, Dc = 0.3413, 32.1, 8.2
 PLANT = ([[0.0]], [[1.0]], [[Cp]], [[0.0]], [[1.0]])
@@ -85,7 +85,7 @@ def test_discrete_rms_against_monte_carlo(T, paper):
 
 @pytest.mark.parametrize("T", [0.05, 0.1])
 def test_cosimulated_loop_has_the_modelled_rms(T):
-    """The loop cosim/loop.py runs (ideal network, no wave variables, r = 0, noise always on)
+    """The loop cosim/federates/loop.py runs (ideal network, no wave variables, r = 0, noise always on)
     has the modelled RMS at the sampling instants: batch means over one long run."""
     from contextlib import ExitStack
 
@@ -303,10 +303,10 @@ def test_bad_loops_are_rejected():
 
 
 def test_closed_loop_is_ipesh_controller_and_zoh_plant():
-    """Φ_cl of the module's loop, assembled by hand from cosim.ipesh and a ZOH plant."""
-    from cosim.ipesh import ipesh
-    from cosim.passivity import zoh
-    from cosim.utility import _SampledLoop
+    """Φ_cl of the module's loop, assembled by hand from cosim.control.ipesh and a ZOH plant."""
+    from cosim.control.ipesh import ipesh
+    from cosim.control.passivity import zoh
+    from cosim.control.utility import _SampledLoop
 
     Ap, Bp, Cp2 = np.array([[-1.0, 2.0], [0.0, -0.5]]), np.array([[0.3], [1.0]]), np.array([[1.0, 0.5]])
     Ac, Bc, Cc2, Dc2 = np.array([[-0.3]]), np.array([[1.0]]), np.array([[2.0]]), np.array([[0.7]])

@@ -1,4 +1,4 @@
-"""Tests for cosim.wave against independent truth.
+"""Tests for cosim.control.wave against independent truth.
 
 IPESH matrices are computed here with scipy.linalg.expm of a block matrix, not by
 the module. The plant is the robot joint x' = u, y = 0.3413 x. The controller is
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from cosim.wave import (ControllerSide, PlantSide, WaveReceiver, channel_energy, controller_solve,
+from cosim.control.wave import (ControllerSide, PlantSide, WaveReceiver, channel_energy, controller_solve,
                         direction_energy, plant_solve, scatter, unscatter)
 
 CP, CC, DC = 0.3413, 32.1, 8.2

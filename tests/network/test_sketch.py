@@ -1,5 +1,5 @@
 """DelaySketch (network/sketch.py) against numpy on the same values, and its memory bound;
-DecimatedSeries (cosim/series.py) against slicing the whole stream."""
+DecimatedSeries (cosim/federates/series.py) against slicing the whole stream."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from cosim.series import DecimatedSeries
+from cosim.federates.series import DecimatedSeries
 from network.sketch import RELATIVE_ACCURACY, DelaySketch
 
 QUANTILES = (0.0, 0.05, 0.5, 0.95, 0.99, 1.0)

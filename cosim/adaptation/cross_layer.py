@@ -1,0 +1,459 @@
+"""The cross-layer algorithm online: double prices, adaptive sampling, delay-bound tuning.
+
+Runs inside the co-simulation as a distributed protocol (paper Sec. V-B2, Fig. 6). Every
+``update_period`` each entity updates from what it can observe itself or read in the
+headers of the packets it handles — no entity reads another's state:
+
+- **link l, at its interface queue**, over the last ``window`` s (≥ 1 s): its arrival rate
+  y_l (packets offered, the ones a full queue dropped too), its service capacity
+  ĉ_l = L·delivered / MAC service time (head of line → ACK, or → drop: the rate the MAC
+  gives it while it has a packet, whatever the MAC); the delay prices μ_f the sources
+  stamped into the headers (λ_l = Σ_{f∈F(l)} μ_f); its margin σ_l = φ'^{-1}(−ν_l/λ_l)
+  (eq. 33, φ profiled online by default); its congestion price ν_l ← ν_l·r_l^β with
+  r_l = (y_l + σ_l)/ĉ_l (:class:`RelativeStep`: the dual gradient of eq. 27 taken in log ν
+  and relative to the link's own ĉ_l). What it stamps into a frame's header *as the frame
+  goes through* (not at enqueue) is ν_l·r_l^{1/2}, a proportional term beside the integral
+  (PI AQM) — and, sharing a channel (``adaptation.neighbour_prices``), the sum of those of
+  its conflict neighbourhood N[l]: every link keeps the price of the channel around it and
+  a hop pays for every neighbourhood it belongs to (clique prices, Xue, Li & Nahrstedt
+  2006), so the flows that jam a link (hidden terminals) pay for it. The max-weight MAC
+  schedules on ν_l itself (eq. 31).
+- **flow f, at its destination**: its delay statistic d_f over the last ``window`` s (the
+  95th percentile by default, ``adaptation.delay_statistic``), a lost packet — a gap in the
+  sequence numbers — counting as a delay beyond any bound; stamped with the time it was
+  measured and echoed in the reverse flow's headers.
+- **flow f, at its source**: each echoed measurement once (by its time stamp):
+  μ_f ← μ_f·(d_f/D_f)^γ, the same relative step (its gain growing up to 8× while the
+  violation keeps its sign; upwards at most (e^{1/4})^γ: past a knee d_f jumps to seconds);
+  μ_f at most the price at which eq. 33 would give its own link all of ĉ_l as margin
+  (anti-windup); μ_f and D_f go into the header of its packets.
+- **loop h, at its controller**: κ_h = the sensor path price read from the last sensor
+  packet + the control path price: its first hop's ν now (the controller's own link) and
+  the rest echoed by the plant; rate z_h = U_h'^{-1}(κ_h) (eq. 32), T_h = L / z_h.
+- **outer loop (Table I)**: a loop with ``delay_requirement: optimal`` takes one step of the
+  adjustment once its inner loop has settled — at least ``outer_period`` s after the last
+  step, and the mean T_h of the last ``settle_window`` s within ±``settle_band`` of the
+  window before, or T_h moving away from D_h (settling cannot flip the sign the step
+  needs) — starting from the W^l bound D^l of the model (``adaptation.capacity``).
+
+Start (``adaptation.start``): ``model`` — every ν_l at the model's price scale ν0 and μ_f at
+the model's scale μ0_f; ``cold`` — prices consistent with the initial sampling periods, each
+loop's κ_h = U_h'(z_h(0)) spread over its links, μ_f = 0; ``start_scale`` multiplies them.
+
+The echo through the reverse flow is modelled by :class:`cosim.federates.network_federate.Flow`
+fields (``price_at_dst``, ``price_echoed``, ``violation_echoed``, ``violation_echo_time``)
+that the packet federate fills when packets are delivered, exactly when the headers would
+carry them.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cosim.adaptation.double_price import margin_from_prices, rate_from_price
+from cosim.federates.rti import Time
+from cosim.federates.series import DecimatedSeries
+
+# a delay price whose violation keeps its sign speeds up to this many times γ: above a MAC's
+# knee the delay barely depends on the rate (DCF's aligned bursts: p95 ≈ 12 ms from T = 13
+# to 50 ms), so the slack that lets μ_f fall is small
+MU_GAIN = 8.0
+# ... and counts a violation d_f/D_f at most e^0.25 upwards: past a knee the delay jumps to
+# seconds, so the up-steps would otherwise dwarf the down-steps, and T_h would saw-tooth
+MU_UP = 0.25
+PROPORTIONAL = 0.5  # exponent of a link's proportional price term
+
+TRACE_LINK_SCHEMA = {
+    "title": "cosim.LinkPrice",
+    "description": "A link's cross-layer state after an update",
+    "type": "object",
+    "properties": {
+        "t": {"type": "number"}, "link": {"type": "string"},
+        "nu": {"type": "number", "description": "congestion price ν_l (its integral part)"},
+        "sigma": {"type": "number", "description": "virtual link capacity margin σ_l [bit/s]"},
+        "y": {"type": "number", "description": "arrival rate [bit/s]"},
+        "c_hat": {"type": "number", "description": "service capacity L·delivered / MAC service time [bit/s]"},
+        "lam": {"type": "number", "description": "λ_l = Σ_{f∈F(l)} μ_f, from the headers"},
+    },
+    "required": ["t", "link", "nu", "sigma", "y", "c_hat", "lam"],
+}
+TRACE_LOOP_SCHEMA = {
+    "title": "cosim.LoopRate",
+    "description": "A loop's cross-layer state after an update",
+    "type": "object",
+    "properties": {
+        "t": {"type": "number"}, "loop": {"type": "string"},
+        "kappa": {"type": "number", "description": "κ_h, the sum of prices on its two flows"},
+        "rate": {"type": "number", "description": "z_h [bit/s]"},
+        "T": {"type": "number", "description": "sampling time T_h [s]"},
+        "D": {"type": "number", "description": "delay requirement D_h [s]"},
+        "mu_sensor": {"type": "number"}, "mu_control": {"type": "number"},
+        "delay_sensor": {"type": "number", "description": "d_f of the sensor flow at its destination [s]"},
+        "delay_control": {"type": "number", "description": "d_f of the control flow at its destination [s]"},
+        "violation_sensor": {"type": "number", "description": "the violation of D_h the sensor flow's source integrated"},
+        "violation_control": {"type": "number", "description": "the same for the control flow"},
+    },
+    "required": ["t", "loop", "kappa", "rate", "T", "D", "mu_sensor", "mu_control", "delay_sensor", "delay_control",
+                 "violation_sensor", "violation_control"],
+}
+LINK_FORMAT = b'{"t":%r,"link":"%s","nu":%r,"sigma":%r,"y":%r,"c_hat":%r,"lam":%r}'
+LOOP_FORMAT = (b'{"t":%r,"loop":"%s","kappa":%r,"rate":%r,"T":%r,"D":%r,"mu_sensor":%r,"mu_control":%r,"delay_sensor":%r,'
+               b'"delay_control":%r,"violation_sensor":%r,"violation_control":%r}')
+
+
+class AdaptiveSampling:
+    """The ``adaptive`` sampling policy: T_h = L / z_h, z_h from the loop's price (eq. 32).
+
+    T_h moves towards L / z_h by at most a factor ``slew`` per update: with all prices still
+    zero at the start, U'^{-1}(0) is the largest rate, and jumping there at once would flood
+    the queues before the first price could react.
+    """
+
+    def __init__(self, period: float, min_period: float, max_period: float, slew: float = 1.25) -> None:
+        self.period = period
+        self.min_period, self.max_period = min_period, max_period
+        self.slew = slew
+
+    def set_rate(self, rate: float, packet_bits: float) -> None:
+        T = packet_bits / rate if rate > 0 else self.max_period
+        T = min(self.period * self.slew, max(self.period / self.slew, T))
+        self.period = min(self.max_period, max(self.min_period, T))
+
+    def next_period(self, t: float, k: int) -> float:
+        return self.period
+
+
+@dataclass
+class LinkState:
+    link: object
+    phi: object = None  # the link delay model φ_l(σ)
+    c_model: float = 0.0  # the model's capacity of this link (before anything was measured)
+    nu: float = 0.0
+    nu_unit: float = 0.0  # the smallest price step's scale: the link's start price
+    sigma: float = 0.0
+    c_hat: float = 0.0
+    y: float = 0.0
+    lam: float = 0.0
+    counters: tuple = (0, 0, 0.0, 0.0)  # sent, delivered, service time, t at the last update
+    window: deque = field(default_factory=deque)  # per update: Δ of the counters
+    stepper: object = None  # RelativeStep of ν_l
+    stamp: float = 0.0  # the price it stamps into headers
+    delay_samples: int = 0     # link.stats.delivered and .delay_sum at the last update
+    delay_sum: float = 0.0
+
+
+@dataclass
+class LoopState:
+    index: int
+    name: str
+    utility: object
+    policy: AdaptiveSampling
+    sensor: object
+    control: object
+    D: float
+    tune: bool  # Table I on this loop's D_h
+    step: float
+    m: int = 1
+    mu: dict = field(default_factory=lambda: {"sensor": 0.0, "control": 0.0})
+    echo_used: dict = field(default_factory=lambda: {"sensor": -1.0, "control": -1.0})  # time stamps integrated
+    steppers: dict = field(default_factory=dict)  # RelativeStep of μ_f per flow
+    kappa: float = 0.0
+    rate: float = 0.0
+    recent: deque = field(default_factory=deque)  # (t, T_h) since the last Table I step, for the outer loop
+    last_step: float = 0.0
+    history: DecimatedSeries = field(default_factory=lambda: DecimatedSeries(("t", "T", "D")))  # at each update
+
+
+class CrossLayerFederate:
+    """The algorithm's clock: one federate whose grants are the update instants."""
+
+    name = "cross_layer"
+
+    def __init__(self, experiment, network_federate, loops: list[LoopState], utilities: list, trace=None,
+                 model=None) -> None:
+        from cosim.adaptation.double_price import price_scale
+        from cosim.adaptation.optimization import ProfiledDelay, QueueDelay, network_model
+
+        a = experiment.adaptation
+        self.params = a
+        self.net = network_federate.network
+        self.network_federate = network_federate
+        self.bits = 8 * experiment.network.packet_size
+        self.loops = loops
+        self.flows = network_federate.flows
+        # what the destinations echo as the flow's delay d_f: a quantile ("should not exceed
+        # one sampling time", per packet) or the mean of eq. 21
+        network_federate.delay_quantile = None if a.delay_statistic == "mean" else float(a.delay_statistic)
+        self.model = model = model if model is not None else network_model(experiment)
+        self.window = max(1, round(a.window / a.update_period))  # updates the estimators average over
+        used = {link: i for i, link in enumerate(model.links)}
+        self.links = [LinkState(l, c_model=float(model.capacity[used[(l.src, l.dst)]]), phi=model.phi[used[(l.src, l.dst)]])
+                      for l in self.net.link_list if (l.src, l.dst) in used]
+        for s in self.links:
+            if a.delay_model == "profiled":  # φ_l fitted online to this link's (σ, delay) measurements
+                s.phi = ProfiledDelay(float(self.bits))
+            elif s.phi is None:
+                s.phi = QueueDelay(float(self.bits))
+            s.c_hat = s.c_model
+            s.stepper = RelativeStep(a.beta)
+        for lp in loops:
+            lp.steppers = {"sensor": RelativeStep(a.gamma, MU_GAIN, MU_UP),
+                          "control": RelativeStep(a.gamma, MU_GAIN, MU_UP)}
+        self._by_link = {s.link: s for s in self.links}
+        self._utilities, self._model_summary = utilities, None
+        self.nu0 = price_scale(model, utilities)
+        self._start_prices(experiment, utilities)
+        self._neighbours = None
+        if a.neighbour_prices in ("on", "auto"):
+            nb = model.conflict
+            index = {(s.link.src, s.link.dst): i for i, s in enumerate(self.links)}
+            self._neighbours = [[index[n] for n in nb.neighbors((s.link.src, s.link.dst)) if n in index] for s in self.links]
+            self._stamp_neighbour_prices()
+        # NOTES: without a floor on σ the iteration diverges (μ = 0 at the start → σ → 0)
+        self.sigma_min = self.bits / (10 * max(lp.D for lp in loops))
+        self._next: Time = (a.update_period, 0)
+        self.trace = trace
+        if trace is not None:
+            self._link_channel = trace.channel("/adaptation/links", TRACE_LINK_SCHEMA)
+            self._loop_channel = trace.channel("/adaptation/loops", TRACE_LOOP_SCHEMA)
+
+    def _start_prices(self, experiment, utilities) -> None:
+        """The prices at t = 0, × ``start_scale``.
+
+        ν_l(0): the model's price scale ν0 (``start: model``), or, ``cold``, prices
+        consistent with the initial sampling periods — each loop's κ_h = U_h'(z_h(0))
+        spread evenly over its links (a link shared by loops takes their mean). μ_f(0): the
+        delay price at which eq. 33 gives each hop the margin whose modelled delay is the
+        even split of D_f over the path, σ = φ^{-1}(D_f/|L(f)|) (:func:`double_price.step_sizes`'
+        μ0_f), for the mean ν_l(0) on the path shared by the flows of each link.
+        """
+        a = experiment.adaptation
+        by_link = {s.link: s for s in self.links}
+        if a.start == "model":
+            start = {id(s): self.nu0 for s in self.links}
+        else:
+            shares: dict[int, list[float]] = {id(s): [] for s in self.links}
+            for lp in self.loops:
+                route = list(lp.sensor.net_flow.route) + list(lp.control.net_flow.route)
+                kappa = float(lp.utility.dU(self.bits / lp.policy.period))
+                for link in route:
+                    shares[id(by_link[link])].append(kappa / len(route))
+            start = {k: (float(np.mean(v)) if v else self.nu0) for k, v in shares.items()}
+        for s in self.links:
+            s.nu = s.nu_unit = s.stamp = s.link.price = s.link.nu = start[id(s)] * a.start_scale
+        for lp in self.loops:
+            for name, flow in (("sensor", lp.sensor), ("control", lp.control)):
+                route = [by_link[l] for l in flow.net_flow.route]
+                phi = route[0].phi
+                slope = abs(float(phi.dphi(phi.inv(lp.D / len(route)))))
+                nu = float(np.mean([s.nu / max(1, self._flows_on(s)) for s in route]))
+                lp.mu[name] = nu / slope if a.start == "model" else 0.0
+                flow.mu = lp.mu[name]
+
+    def _flows_on(self, s: LinkState) -> int:
+        return sum(1 for lp in self.loops for f in (lp.sensor, lp.control) if s.link in f.net_flow.route)
+
+    def _stamp_neighbour_prices(self) -> None:
+        # over a contention MAC every link l keeps the price of its conflict neighbourhood
+        # N[l] (the channel it shares) and a hop stamps the sum of the prices of every
+        # neighbourhood it belongs to, Σ_{k∈N[l]} ν_k — the clique prices of wireless NUM
+        # (Xue, Li & Nahrstedt 2006): the flows that jam a congested link (hidden
+        # terminals) pay for it too, and a link in more collision domains pays for each
+        nu = [s.stamp for s in self.links]
+        for s, nb in zip(self.links, self._neighbours):
+            s.link.price = s.stamp + sum(nu[j] for j in nb)
+
+    # ---------------------------------------------------------------- federate protocol
+
+    def next_event_time(self) -> Time:
+        return self._next
+
+    def receive(self, message, time: Time) -> None:
+        raise RuntimeError("the cross-layer federate takes no messages")
+
+    def time_advance_grant(self, time: Time) -> None:
+        t = time[0]
+        self.network_federate.measure_delays(t, self.params.window)
+        for state in self.links:
+            self._update_link(state, t)
+        if self._neighbours is not None:
+            self._stamp_neighbour_prices()
+        for loop in self.loops:
+            self._update_loop(loop, t)
+        tuned = [loop for loop in self.loops if loop.tune and self._settled(loop, t)]
+        for loop in tuned:
+            self._table_one_step(loop, t)
+        if tuned:
+            self.sigma_min = self.bits / (10 * max(lp.D for lp in self.loops))
+        self._next = (t + self.params.update_period, 0)
+
+    # ---------------------------------------------------------------- the entities
+
+    def _update_link(self, s: LinkState, t: float) -> None:
+        """A link's estimators over the last ``window`` s and its price step.
+
+        y_l: packets offered to its queue (the dropped ones too: a full queue is congestion);
+        ĉ_l = L · delivered / MAC service time (head of line → ACK, or → drop: the rate the
+        MAC gives this link while it has a packet; a packet the MAC gave up on cost service
+        time and delivered nothing). ν_l takes a step on (y_l + σ_l)/ĉ_l relative to its own
+        size (:class:`RelativeStep`: from any start the price moves by a factor per update).
+        """
+        link, a = s.link, self.params
+        # delivered hops over the service time of all (a packet the MAC gave up on cost
+        # service time and delivered nothing: drops lower the capacity the link has)
+        now = (link.stats.sent, link.stats.delivered, link.service_time, t)
+        s.window.append(tuple(x - y for x, y in zip(now, s.counters)))
+        s.counters = now
+        if len(s.window) > self.window:
+            s.window.popleft()
+        sent, served, service, span = (sum(col) for col in zip(*s.window))
+        s.y = sent * self.bits / span
+        if service > 0:
+            s.c_hat = max(served, 0.5) * self.bits / service  # (none delivered: at most half a packet)
+        if hasattr(s.phi, "add"):  # profile φ: the margin the link had, and the delay it gave
+            stats = link.stats   # the mean delay since the last update, from running counters
+            if stats.delivered > s.delay_samples and s.c_hat > s.y:
+                s.phi.add(s.c_hat - s.y, (stats.delay_sum - s.delay_sum) / (stats.delivered - s.delay_samples))
+            s.delay_samples, s.delay_sum = stats.delivered, stats.delay_sum
+        # λ_l = Σ_{f∈F(l)} μ_f from the delay prices in the headers (eq. 33)
+        s.lam = sum(link.mu_seen.values())
+        s.sigma = margin_from_prices(s.phi, s.nu, s.lam, self.sigma_min, s.c_hat)
+        ratio = (s.y + s.sigma) / s.c_hat
+        s.nu = s.stepper(s.nu, ratio, s.nu_unit)
+        # what the link stamps: ν_l and a proportional term on the same ratio (a PI price, as
+        # PI AQM, Hollot et al. 2002): the integral alone, behind the estimators' window, rings
+        # around a MAC's knee where ĉ_l drops as the queue builds
+        s.stamp = s.nu * min(max(ratio, 1.0 / math.e), math.e) ** PROPORTIONAL
+        link.price, link.nu = s.stamp, s.nu
+        if self.trace is not None:
+            self.trace.write(self._link_channel, t, LINK_FORMAT % (t, link.name.encode(), s.nu, s.sigma, s.y, s.c_hat, s.lam))
+
+    def _update_loop(self, lp: LoopState, t: float) -> None:
+        sensor, control = lp.sensor, lp.control
+        for name, flow in (("sensor", sensor), ("control", control)):
+            flow.requirement = lp.D
+            stamp = flow.violation_echo_time
+            if flow.violation_echoed is not None and stamp > lp.echo_used[name]:
+                # a new measurement from the destination (each echo is integrated once); the
+                # step relative to μ_f, or to its scale when μ_f ≈ 0: the μ at which eq. 33
+                # gives the source's own link all of ĉ_l as margin — and no more than that
+                # (anti-windup: beyond it μ_f buys no margin)
+                lp.echo_used[name] = stamp
+                first = self._by_link[flow.net_flow.route[0]]
+                unit = first.link.price / abs(float(first.phi.dphi(first.c_hat)))  # (the price it stamps: > 0)
+                lp.mu[name] = min(unit, lp.steppers[name](lp.mu[name], flow.violation_echoed, unit))
+            flow.mu = lp.mu[name]
+        # κ_h: the sensor path price read at the controller + the control path price: its
+        # first hop's (the controller's own link, now) and the rest echoed by the plant
+        lp.kappa = (sensor.price_at_dst or 0.0) + control.net_flow.route[0].price + (control.price_echoed or 0.0)
+        u = lp.utility
+        lp.rate = rate_from_price(u, lp.kappa, getattr(u, "z_min", 0.0), getattr(u, "z_max", math.inf))
+        lp.policy.set_rate(lp.rate, self.bits)
+        lp.recent.append((t, lp.policy.period))
+        lp.history.add(t, lp.policy.period, lp.D)
+        if self.trace is not None:
+            self.trace.write(self._loop_channel, t, LOOP_FORMAT % (
+                t, lp.name.encode(), lp.kappa, lp.rate, lp.policy.period, lp.D, lp.mu["sensor"], lp.mu["control"],
+                sensor.delay_at_dst or 0.0, control.delay_at_dst or 0.0, sensor.violation_echoed or 0.0,
+                control.violation_echoed or 0.0))
+
+    def _settled(self, lp: LoopState, t: float) -> bool:
+        """Table I may take its next step: at least ``outer_period`` s since the last one,
+        and the inner loop settled — the mean T_h over the last ``settle_window`` s within
+        ±``settle_band`` of the mean over the window before (no trend left; noise averages
+        out) — or moving away from D_h, so that settling cannot change the sign of
+        T_h − D_h that the step needs (a D_h below what the network can give winds the
+        delay price up and T_h with it; waiting for that to settle would wait for ever)."""
+        a = self.params
+        recent, w = lp.recent, a.settle_window
+        while recent and recent[0][0] <= t - 2 * w + 1e-9:
+            recent.popleft()
+        if t - lp.last_step < max(a.outer_period, 2 * w) - 1e-9:
+            return False
+        new = [x for s, x in recent if s > t - w + 1e-9]
+        old = [x for s, x in recent if s <= t - w + 1e-9]
+        if not new or not old:
+            return False
+        m1, m0 = sum(new) / len(new), sum(old) / len(old)
+        if abs(m1 - m0) <= a.settle_band * m0:
+            return True
+        return (m1 > m0 and m1 - lp.D > a.epsilon) or (m1 < m0 and m1 < lp.D)
+
+    def _table_one_step(self, lp: LoopState, t: float) -> None:
+        """One step of Table I on D_h, from the mean sampling time over the settle window."""
+        T = float(np.mean([x for s, x in lp.recent if s > t - self.params.settle_window + 1e-9]))
+        lp.last_step = t
+        eps = self.params.epsilon
+        if 0 <= T - lp.D <= eps:
+            return  # optimal: 0 ≤ T_h − D_h ≤ ε
+        if lp.D < T - eps:
+            lp.D += lp.step / lp.m
+        elif lp.D > T:
+            lp.D -= lp.step / lp.m
+            lp.m += 1
+
+    def summary(self) -> dict:
+        from cosim.adaptation.delay_tuning import model_summary
+
+        if self._model_summary is None:  # which network the model describes, and its optimum of W
+            self._model_summary = model_summary(self.model, self._utilities, table_one=False)
+        return {
+            "start": self.params.start, "start_scale": self.params.start_scale, "model": self._model_summary,
+            "links": [{"name": s.link.name, "nu": s.nu, "sigma": s.sigma, "c_hat": s.c_hat, "y": s.y} for s in self.links if s.link.stats.sent],
+            "loops": {lp.name: {"kappa": lp.kappa, "rate": lp.rate, "sampling_time": lp.policy.period,
+                                "delay_requirement": lp.D, "settle_time": settle_time(lp.history.column("t"), lp.history.column("T"))} for lp in self.loops},
+        }
+
+
+class RelativeStep:
+    """One price's update for a demand/supply ``ratio`` (its constraint holds at ratio ≤ 1).
+
+    p ← p·ratio^g with the ratio clipped to [1/e, e]: a projected gradient step in log p on
+    the log of the ratio, so any start is reached in a number of updates that grows with the
+    log of its distance, and no single measurement moves a price by more than e^±g. A price
+    near 0 steps as if it were unit/100, so that it can reach 0 and rise again.
+
+    The gain g adapts as in Rprop (Riedmiller & Braun 1993): ×``grow`` while the gradient
+    keeps its sign (far from the answer: up to ``high``·step), ×``shrink`` when it flips
+    (at the answer, measurement noise, a MAC's knee: down to ``low``·step), so the price
+    travels fast from any start and sits still once there.
+    """
+
+    __slots__ = ("step", "gain", "sign", "high", "up")
+    grow, shrink, low = 1.2, 0.5, 0.25  # the gain stays within [low, high] × step
+
+    def __init__(self, step: float, high: float = 1.0, up: float = 1.0) -> None:
+        self.step = self.gain = step
+        self.high, self.up = high, up  # up: the largest log-ratio counted upwards
+        self.sign = 0.0
+
+    def __call__(self, price: float, ratio: float, unit: float) -> float:
+        g = min(math.log(min(max(ratio, 1.0 / math.e), math.e)) if ratio > 0 else -1.0, self.up)
+        sign = (g > 0) - (g < 0)
+        if sign * self.sign < 0:
+            self.gain = max(self.low * self.step, self.gain * self.shrink)
+        elif sign:
+            self.gain = min(self.high * self.step, self.gain * self.grow)
+        self.sign = sign
+        return max(0.0, price + max(price, 0.01 * unit) * (math.exp(self.gain * g) - 1.0))
+
+
+def settle_time(t, T, band: float = 0.05, tail: float = 0.2) -> float | None:
+    """First time after which T_h (sampled at times t) stays within ±band of its final value
+    (None: never).
+
+    The final value is the median of T_h over the last ``tail`` of the run, not its last
+    sample: a last sample at the edge of the measurement noise would shift the band.
+    """
+    if not len(t):
+        return None
+    t, T = np.asarray(t), np.asarray(T)
+    final = float(np.median(T[t >= t[0] + (1 - tail) * (t[-1] - t[0])]))
+    outside = np.nonzero(np.abs(T - final) > band * final)[0]
+    if not len(outside):
+        return float(t[0])
+    return None if outside[-1] + 1 >= len(t) else float(t[outside[-1] + 1])

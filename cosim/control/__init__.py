@@ -1,0 +1,1 @@
+"""The control maths: LTI models, IPESH, wave variables, passivity, the utility function (python-control)."""

@@ -1,0 +1,1 @@
+"""FMUs: loading and stepping them, isolation, built-in models, inspection, linearization of third-party FMUs."""

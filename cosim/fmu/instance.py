@@ -1,0 +1,832 @@
+"""One co-simulation FMU instance, stepped through fmpy with a lean hot path.
+
+:class:`FMUModel` mirrors fmpy's ``FMU2Slave`` / ``FMU3Slave`` for what a sampled loop needs:
+set the inputs, ``doStep(t, h)`` with a communication step that may change every call, read
+the outputs. The value references and the ctypes value arrays are allocated once, and the
+hot path calls fmpy's bare function pointers (fmpy's high-level ``setReal``/``getReal``
+build new ctypes arrays on every call: about twice the cost). Every call's status is
+checked; a failure names the FMU, the time and the call.
+
+A model-exchange-only FMU runs behind the same interface: ``step`` integrates it over the
+communication step with fmpy's CVode (BDF, restarted at every step, since the held input
+jumps there), handling its time, state and step events. :func:`read_fmu` holds the
+pre-run checks (FMI version, kind, platform binary); :func:`check_start_value` those of a
+start value against its variable's causality and variability.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import difflib
+import locale
+import math
+import os
+import shutil
+import stat
+import tempfile
+import zipfile
+from pathlib import Path
+from typing import Any, Sequence
+
+from fmpy import read_model_description
+from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+from fmpy.fmi2 import fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, calloc, free
+from fmpy.fmi3 import FMU3Slave
+
+from cosim.errors import FMUError, SimulationError
+
+STATUS = ["OK", "Warning", "Discard", "Error", "Fatal", "Pending"]
+
+
+class FMUModel:
+    """A co-simulation FMU with named real inputs and outputs.
+
+    ``u`` and ``y`` are the preallocated ctypes arrays of the inputs and outputs, in the
+    order given: write ``u[i]``, call :meth:`step`, read ``y[i]``. A name ``v[i]`` (``v[i,j]``)
+    that is not a variable of its own selects one element of the FMI 3 array variable ``v``
+    (1-based, row-major); the array's other elements keep their values.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        inputs: Sequence[str],
+        outputs: Sequence[str],
+        start_values: dict[str, Any] | None = None,
+        label: str | None = None,
+        where: str = "",
+        input_scale: float = 1.0,
+        output_scale: float = 1.0,
+        rtol: float = 1e-8,
+        kind: str = "auto",
+        tolerance: float | None = None,
+    ) -> None:
+        path = Path(path)
+        self.label = label or path.stem
+        where = where or self.label
+        md = read_fmu(path, where)
+        self.fmi_version = md.fmiVersion
+        self.model_description = md
+        self._tolerance = tolerance if tolerance is not None else _tolerance(md)  # the FMU's own solver's
+        # Co-simulation when the FMU has it; model exchange through CVode otherwise.
+        self.kind = kind if kind != "auto" else ("CS" if md.coSimulation is not None else "ME")
+        if (md.coSimulation if self.kind == "CS" else md.modelExchange) is None:
+            raise FMUError(f"{where}: {path.name} has no {'co-simulation' if self.kind == 'CS' else 'model exchange'} interface")
+        variables = {v.name: v for v in md.modelVariables}
+        in_el = [element(variables, name, ("input",), where, "input", path.name) for name in inputs]
+        out_el = [element(variables, name, ("output", "local"), where, "output", path.name) for name in outputs]
+        in_vars, out_vars = [v for v, _ in in_el], [v for v, _ in out_el]
+        for var, role in [(v, "input") for v in in_vars] + [(v, "output") for v in out_vars]:
+            if var.type not in SIGNAL_TYPES:
+                raise FMUError(f"{where}: {path.name}: {role} {var.name!r} is {var.type}, expected a Real (FMI 2) or Float64 (FMI 3) variable")
+        start_vars = {}
+        for name, value in (start_values or {}).items():
+            var = _lookup(variables, name, ("parameter", "input", "local", "output", "calculatedParameter",
+                                            "structuralParameter", "independent"), where, "parameter", path.name)
+            start_vars[var] = value
+        structural = {v.name: x for v, x in start_vars.items() if v.causality == "structuralParameter"}
+        for var, value in start_vars.items():
+            check_start_value(var, value, f"{where}.parameters.{var.name}", path.name, variables, structural)
+        self.in_vars, self.out_vars = in_vars, out_vars
+        self.input_names, self.output_names = list(inputs), list(outputs)
+        sizes = structural
+        self._in_el, self._out_el = [], []
+        for names, elements, layout in ((inputs, in_el, self._in_el), (outputs, out_el, self._out_el)):
+            for name, (v, index) in zip(names, elements):
+                shape = array_shape(v, variables, sizes)
+                layout.append((v, flat_index(index, shape, name, where, path.name), math.prod(shape)))
+
+        infos = check_archive(path, where)  # read_fmu checked it too; the file may have changed since
+        self._log: list[str] = []
+        self._tmpdir = tempfile.mkdtemp(prefix="cosim-fmu-")
+        cwd = os.getcwd()
+        ctype = locale.setlocale(locale.LC_CTYPE)
+        try:  # the folder goes with any failure from here on (close() removes it)
+            try:
+                extract_archive(path, infos, self._tmpdir)
+            except FMUError:
+                raise
+            except Exception as e:  # a bad CRC, a truncated entry, an unsupported compression, a full disk
+                raise FMUError(f"{where}: {path}: cannot be extracted ({_first_line(e)})") from None
+            if self.kind == "ME":
+                self._init_model_exchange(md, path, where, start_vars, in_vars, out_vars, rtol)
+            else:
+                self._init_co_simulation(md, path, where, start_vars, in_vars, out_vars)
+            self._bind_scaling(input_scale, output_scale)
+        except BaseException:
+            os.chdir(cwd)  # fmpy leaves the process in binaries/<platform> when the library fails to load
+            self.close()
+            raise
+        finally:
+            # Dymola's FMUs call setlocale(LC_ALL, "C") when instantiated; the character
+            # type is Python's default file encoding: put it back (numbers stay "C")
+            if locale.setlocale(locale.LC_CTYPE) != ctype:
+                locale.setlocale(locale.LC_CTYPE, ctype)
+
+    def _init_co_simulation(self, md, path, where, start_vars, in_vars, out_vars) -> None:
+        identifier = md.coSimulation.modelIdentifier
+        try:
+            if md.fmiVersion.startswith("2"):
+                self._slave = FMU2Slave(guid=md.guid, unzipDirectory=self._tmpdir, modelIdentifier=identifier, instanceName=self.label)
+                self._instantiate2()
+                self._slave.setupExperiment(tolerance=self._tolerance, startTime=0.0)
+            else:
+                self._slave = FMU3Slave(guid=md.guid, unzipDirectory=self._tmpdir, modelIdentifier=identifier, instanceName=self.label)
+                self._slave.instantiate(logMessage=self._log_fmi3)
+        except Exception as e:
+            self._cleanup()
+            raise FMUError(f"{where}: cannot load {path.name}: {_first_line(e)}{self._last_log()}") from None
+        self._loaded = True
+        try:
+            self._apply_start_values(start_vars)
+            self._enter_initialization(md)
+            self._slave.exitInitializationMode()
+        except FMUError as e:
+            self.close()
+            raise FMUError(f"{where}: {path.name}: {str(e).removeprefix(self.label + ': ')}") from None
+        except Exception as e:
+            message = f"{where}: {path.name} failed to initialise: {_first_line(e)}{self._last_log()}"  # before close() logs more
+            self.close()
+            raise FMUError(message) from None
+
+        self._arrays(in_vars, out_vars)
+        dll, c = self._slave.dll, self._slave.component
+        self._c = c
+        if self.fmi_version.startswith("2"):
+            self._set, self._get, self._do = dll.fmi2SetReal, dll.fmi2GetReal, dll.fmi2DoStep
+            self._step_args: tuple = (1,)  # noSetFMUStatePriorToCurrentPoint
+        else:
+            self._set, self._get, self._do = dll.fmi3SetFloat64, dll.fmi3GetFloat64, dll.fmi3DoStep
+            self._flags = [ctypes.c_bool() for _ in range(3)]
+            self._last_time = ctypes.c_double()
+            self._step_args = (True, *[ctypes.byref(f) for f in self._flags], ctypes.byref(self._last_time))
+        if self._in_pos is not None:  # the arrays' other elements keep the values the FMU starts with
+            self._check(self._get(c, self._in_vr, self._in_nvr, self._in_buf, self._in_nval), "get inputs", 0.0)
+            for j, p in enumerate(self._in_pos):
+                self.u[j] = self._in_buf[p]
+        self._check(self._get(c, self._out_vr, self._out_nvr, self._out_buf, *self._n_values(self._out_nval)), "get outputs", 0.0)
+        self._gather_outputs()
+        self._raw_step = self._bind_step()
+
+    def _enter_initialization(self, md) -> None:
+        """Initialization mode as the standard sets it up: start time 0, the exporter's
+        default tolerance where it gives one (FMI 3 takes them here, FMI 2 in
+        setupExperiment); no stop time, since a last sampling step may end past the run."""
+        if md.fmiVersion.startswith("2"):
+            self._slave.enterInitializationMode()
+        else:
+            self._slave.enterInitializationMode(tolerance=self._tolerance, startTime=0.0)
+
+    def _instantiate2(self) -> None:
+        # Our own logger, without fmpy's addLoggerProxy: the proxy has one process-wide
+        # target, which would dangle once this instance is gone. The logger is
+        # variadic in C; its fixed arguments still arrive, the message unformatted.
+        self._callbacks = fmi2CallbackFunctions()
+        self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log_fmi2)
+        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self._slave.instantiate(callbacks=self._callbacks)
+
+    def _arrays(self, in_vars, out_vars) -> None:
+        """The value references and buffers the FMU calls take. Scalars: ``u``/``y`` are the
+        buffers. Array elements: the buffers hold every element of each array variable
+        (nValues), ``_in_pos``/``_out_pos`` say where each of ``u``/``y`` sits in them."""
+        c_vr = ctypes.c_uint32
+        self.u = (ctypes.c_double * len(in_vars))()
+        self.y = (ctypes.c_double * len(out_vars))()
+        self._nu, self._ny = len(in_vars), len(out_vars)
+        self._u_raw, self._y_raw = self.u, self.y  # what the FMU sees (before scaling)
+        (in_vr, self._in_nval, self._in_pos), (out_vr, self._out_nval, self._out_pos) = _layout(self._in_el), _layout(self._out_el)
+        self._in_vr, self._out_vr = (c_vr * len(in_vr))(*in_vr), (c_vr * len(out_vr))(*out_vr)
+        self._in_nvr, self._out_nvr = len(in_vr), len(out_vr)
+        self._in_buf = self.u if self._in_pos is None else (ctypes.c_double * self._in_nval)()
+        self._out_buf = self.y if self._out_pos is None else (ctypes.c_double * self._out_nval)()
+
+    def _gather_outputs(self) -> None:
+        if self._out_pos is not None:
+            buf, y = self._out_buf, self._y_raw
+            for j, p in enumerate(self._out_pos):
+                y[j] = buf[p]
+
+    def _scatter_inputs(self) -> None:
+        if self._in_pos is not None:
+            buf, u = self._in_buf, self._u_raw
+            for j, p in enumerate(self._in_pos):
+                buf[p] = u[j]
+
+    def _bind_scaling(self, input_scale: float, output_scale: float) -> None:
+        """``u``/``y`` in the loop's units; the FMU sees ``input_scale·u[0]`` and its first
+        output is multiplied by ``output_scale`` (the other inputs and outputs as they are)."""
+        self.input_scale, self.output_scale = float(input_scale), float(output_scale)
+        if self.input_scale == 1.0 and self.output_scale == 1.0:
+            self.step = self._raw_step
+            return
+        raw_u, raw_y, raw_step = self.u, self.y, self._raw_step
+        self.u = u = (ctypes.c_double * self._nu)()
+        self.y = y = (ctypes.c_double * self._ny)()
+        ki, ko, nu, ny = self.input_scale, self.output_scale, self._nu, self._ny
+
+        def step(t: float, h: float) -> None:
+            raw_u[0] = ki * u[0]
+            for i in range(1, nu):
+                raw_u[i] = u[i]
+            raw_step(t, h)
+            y[0] = ko * raw_y[0]
+            for i in range(1, ny):
+                y[i] = raw_y[i]
+
+        self.step = step
+        for i in range(ny):
+            y[i] = raw_y[i]
+        y[0] = ko * raw_y[0]
+
+    def _init_model_exchange(self, md, path, where, start_vars, in_vars, out_vars, rtol) -> None:
+        from fmpy.fmi2 import FMU2Model
+        from fmpy.fmi3 import FMU3Model
+
+        identifier = md.modelExchange.modelIdentifier
+        fmi2 = md.fmiVersion.startswith("2")
+        try:
+            if fmi2:
+                self._slave = FMU2Model(guid=md.guid, unzipDirectory=self._tmpdir, modelIdentifier=identifier, instanceName=self.label)
+                self._instantiate2()
+                self._slave.setupExperiment(tolerance=self._tolerance, startTime=0.0)
+            else:
+                self._slave = FMU3Model(guid=md.guid, unzipDirectory=self._tmpdir, modelIdentifier=identifier, instanceName=self.label)
+                self._slave.instantiate(logMessage=self._log_fmi3)
+        except Exception as e:
+            self._cleanup()
+            raise FMUError(f"{where}: cannot load {path.name}: {_first_line(e)}{self._last_log()}") from None
+        self._loaded = True
+        fmu = self._slave
+        try:
+            self._apply_start_values(start_vars)
+            self._enter_initialization(md)
+            fmu.exitInitializationMode()
+            self._event_iteration(0.0)
+            fmu.enterContinuousTimeMode()
+        except FMUError as e:
+            self.close()
+            raise FMUError(f"{where}: {path.name}: {str(e).removeprefix(self.label + ': ')}") from None
+        except Exception as e:
+            message = f"{where}: {path.name} failed to initialise: {_first_line(e)}{self._last_log()}"  # before close() logs more
+            self.close()
+            raise FMUError(message) from None
+        self._arrays(in_vars, out_vars)
+        self._set = fmu.setReal if fmi2 else fmu.setFloat64
+        self._get = fmu.getReal if fmi2 else fmu.getFloat64
+        if self._in_pos is not None:
+            self._in_buf[:] = self._get(list(self._in_vr), self._in_nval)
+            for j, p in enumerate(self._in_pos):
+                self.u[j] = self._in_buf[p]
+        # FMI 3 counts array states element by element; the model description lists arrays once
+        self.n_states = md.numberOfContinuousStates if fmi2 else fmu.getNumberOfContinuousStates()
+        from fmpy.sundials import CVodeSolver
+
+        class _HeldInput:  # the inputs are held over the step: nothing to apply inside it
+            def apply(self, t, **kwargs):
+                pass
+
+        self._solver = CVodeSolver(
+            nx=self.n_states, nz=md.numberOfEventIndicators, get_x=fmu.getContinuousStates,
+            set_x=fmu.setContinuousStates, get_dx=fmu.getDerivatives if fmi2 else fmu.getContinuousStateDerivatives,
+            get_z=fmu.getEventIndicators, get_nominals=fmu.getNominalsOfContinuousStates, set_time=fmu.setTime,
+            input=_HeldInput(), startTime=0.0, relativeTolerance=rtol, maxNumSteps=100000)
+        self._dx = (ctypes.c_double * max(1, self.n_states))()
+        self._read_outputs(0.0)
+        self._raw_step = self._me_step
+
+    def _event_iteration(self, t: float) -> None:
+        """Event mode until the discrete states settle; remembers the next time event."""
+        fmu = self._slave
+        update = fmu.newDiscreteStates if self.fmi_version.startswith("2") else fmu.updateDiscreteStates
+        for _ in range(1000):
+            needed, terminate, _, _, defined, next_time = update()
+            if terminate:
+                raise SimulationError(f"{self.label}: the FMU asked to terminate at t={t:.6g} s{self._last_log()}")
+            if not needed:
+                break
+        self._next_event = next_time if defined else math.inf
+
+    def _read_outputs(self, t: float) -> None:
+        # Outputs before any other evaluation: OpenModelica's ME FMUs compute outputs lazily,
+        # and a getDerivatives call first leaves them stale (FMI allows either order).
+        self._pull_outputs()
+        if not all(math.isfinite(v) for v in self._y_raw):
+            self._not_finite(t, "the step ending at")
+
+    def _pull_outputs(self) -> None:
+        """ME: read the outputs into ``_y_raw`` through fmpy's getters (all array elements)."""
+        values = self._get(list(self._out_vr)) if self.fmi_version.startswith("2") else self._get(list(self._out_vr), self._out_nval)
+        buf = self._out_buf
+        for i, v in enumerate(values):
+            buf[i] = v
+        self._gather_outputs()
+
+    def _push_inputs(self) -> None:
+        """ME: write ``_u_raw`` (into its arrays) to the FMU."""
+        self._scatter_inputs()
+        self._set(list(self._in_vr), list(self._in_buf))
+
+    def _me_step(self, t: float, h: float) -> None:
+        """Hold ``u`` and integrate from ``t`` to ``t + h`` with CVode, through events."""
+        fmu, solver = self._slave, self._solver
+        try:
+            fmu.setTime(t)
+            self._push_inputs()
+            solver.reset(t)  # the held input jumps at t
+            end, time = t + h, t
+            while time < end - 1e-12 * max(1.0, abs(end)):
+                target = min(end, self._next_event)
+                state_event, _, time = solver.step(time, target)
+                fmu.setTime(time)
+                step_event = False
+                if self.model_description.modelExchange.needsCompletedIntegratorStep:
+                    step_event, terminate = fmu.completedIntegratorStep()
+                    if terminate:
+                        raise SimulationError(f"{self.label}: the FMU asked to terminate at t={time:.6g} s")
+                time_event = abs(time - self._next_event) <= 1e-12 * max(1.0, abs(time))
+                if state_event or time_event or step_event:
+                    fmu.enterEventMode()
+                    self._event_iteration(time)
+                    fmu.enterContinuousTimeMode()
+                    solver.reset(time)
+        except SimulationError:
+            raise
+        except Exception as e:
+            raise SimulationError(f"{self.label}: integration over [{t:.6g}, {t + h:.6g}] s failed: "
+                                  f"{_first_line(e)}{self._last_log()}") from None
+        self._read_outputs(t + h)
+
+    # ------------------------------------------------------------------ hot path
+
+    def _n_values(self, n: int) -> tuple:
+        return () if self.fmi_version.startswith("2") else (n,)
+
+    def _bind_step(self):
+        """``step(t, h)`` with everything it touches bound as locals (the hot path)."""
+        c, set_, do, get = self._c, self._set, self._do, self._get
+        in_vr, nu, u, out_vr, ny, y = self._in_vr, self._in_nvr, self._in_buf, self._out_vr, self._out_nvr, self._out_buf
+        nu_val, ny_val = self._in_nval, self._out_nval
+        fail, isfinite, fmi2, not_finite = self._fail, math.isfinite, self.fmi_version.startswith("2"), self._not_finite
+        names = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal") if fmi2 else ("fmi3SetFloat64", "fmi3DoStep", "fmi3GetFloat64")
+        # the variables each call takes, for the message
+        names = (f"{names[0]}({', '.join(self.input_names)})", names[1], f"{names[2]}({', '.join(self.output_names)})")
+        extra = self._step_args
+
+        def step(t: float, h: float) -> None:
+            """Set ``u``, advance from ``t`` by ``h`` seconds, read ``y``."""
+            s = set_(c, in_vr, nu, u) if fmi2 else set_(c, in_vr, nu, u, nu_val)
+            if s > 1:
+                fail(names[0], s, t)
+            s = do(c, t, h, *extra)
+            if s > 1:
+                fail(names[1], s, t)
+            s = get(c, out_vr, ny, y) if fmi2 else get(c, out_vr, ny, y, ny_val)
+            if s > 1:
+                fail(names[2], s, t + h)
+            if not isfinite(sum(y)):
+                not_finite(t)
+
+        if self._in_pos is None and self._out_pos is None:
+            return step
+        scatter, gather, array_step = self._scatter_inputs, self._gather_outputs, step
+
+        def step(t: float, h: float) -> None:  # noqa: F811 — array elements: through the buffers
+            scatter()
+            array_step(t, h)
+            gather()
+
+        return step
+
+    def save_state(self):
+        """The FMU's whole state (fmi2GetFMUstate / fmi3GetFMUState), for :meth:`restore_state`."""
+        s = self._slave
+        return s.getFMUstate() if self.fmi_version.startswith("2") else s.getFMUState()
+
+    def restore_state(self, state) -> None:
+        s = self._slave
+        (s.setFMUstate if self.fmi_version.startswith("2") else s.setFMUState)(state)
+
+    def free_state(self, state) -> None:
+        s = self._slave
+        (s.freeFMUstate if self.fmi_version.startswith("2") else s.freeFMUState)(state)
+
+    def current_inputs(self) -> list[float]:
+        """The FMU's input values now (their start values before any step), into ``u``."""
+        fmi2 = self.fmi_version.startswith("2")
+        if self.kind == "ME":
+            values = self._get(list(self._in_vr)) if fmi2 else self._get(list(self._in_vr), self._in_nval)
+            for i, v in enumerate(values):
+                self._in_buf[i] = v
+        else:
+            self._check(self._get(self._c, self._in_vr, self._in_nvr, self._in_buf, *self._n_values(self._in_nval)), "get inputs", 0.0)
+        if self._in_pos is not None:
+            for j, p in enumerate(self._in_pos):
+                self._u_raw[j] = self._in_buf[p]
+        return list(self._u_raw)
+
+    def set_inputs(self, t: float) -> None:
+        """Write ``u`` to the FMU without stepping (outputs with direct feedthrough follow)."""
+        raw_u, raw_y = self._u_raw, self._y_raw
+        if raw_u is not self.u:
+            raw_u[0] = self.input_scale * self.u[0]
+            for i in range(1, self._nu):
+                raw_u[i] = self.u[i]
+        if self.kind == "ME":
+            self._push_inputs()
+            self._pull_outputs()
+        else:
+            self._scatter_inputs()
+            self._check(self._set(self._c, self._in_vr, self._in_nvr, self._in_buf, *self._n_values(self._in_nval)), "set inputs", t)
+            self._check(self._get(self._c, self._out_vr, self._out_nvr, self._out_buf, *self._n_values(self._out_nval)), "get outputs", t)
+            self._gather_outputs()
+        if raw_y is not self.y:
+            for i in range(self._ny):
+                self.y[i] = raw_y[i]
+            self.y[0] = self.output_scale * raw_y[0]
+
+    # ------------------------------------------------------------------ housekeeping
+
+    def _check(self, status: int, call: str, t: float) -> None:
+        if status > 1:
+            self._fail(call, status, t)
+
+    def _not_finite(self, t: float, after: str = "doStep at") -> None:
+        """Raise for the first non-finite output (its name: the order of ``outputs``)."""
+        self._gather_outputs()
+        i, bad = next(((i, v) for i, v in enumerate(self._y_raw) if not math.isfinite(v)), (0, math.nan))
+        what = "NaN" if math.isnan(bad) else f"not finite ({bad})"
+        raise SimulationError(f"{self.label}: output {self.output_names[i]!r} is {what} after {after} t={t:.6g} s")
+
+    def _fail(self, call: str, status: int, t: float) -> None:
+        name = STATUS[status] if 0 <= status < len(STATUS) else str(status)
+        raise SimulationError(f"{self.label}: {call} at t={t:.6g} s returned {name}{self._last_log()}")
+
+    def _apply_start_values(self, start_vars: dict) -> None:
+        """Start values before initialisation; FMI 3 structural parameters (array sizes)
+        first, in configuration mode, since the other arrays' sizes follow them."""
+        s = self._slave
+        structural = {v: x for v, x in start_vars.items() if v.causality == "structuralParameter"}
+        if structural:
+            try:
+                s.enterConfigurationMode()
+            except Exception as e:
+                names = ", ".join(v.name for v in structural)
+                raise FMUError(f"{self.label}: structural parameter(s) {names}: the FMU refused configuration mode "
+                               f"({_first_line(e)}{self._last_log()}); leave them at their start values") from None
+            try:
+                self._set_values(structural)
+                s.exitConfigurationMode()
+            except Exception as e:
+                names = ", ".join(v.name for v in structural)
+                raise FMUError(f"{self.label}: structural parameter(s) {names}: the FMU refused them in configuration "
+                               f"mode ({_first_line(e)}{self._last_log()}); leave them at their start values") from None
+        self._set_values({v: x for v, x in start_vars.items() if v not in structural})
+
+    def _set_values(self, start_vars: dict) -> None:
+        s = self._slave
+        for var, value in start_vars.items():
+            vr = [var.valueReference]
+            kind = var.type
+            try:
+                if kind in ("Real", "Float64", "Float32") and isinstance(value, (list, tuple)):
+                    import numpy as np  # an FMI 3 array, row-major
+
+                    s.setFloat64(vr, [float(x) for x in np.asarray(value, dtype=float).ravel()]) if kind == "Float64" else \
+                        s.setFloat32(vr, [float(x) for x in np.asarray(value, dtype=float).ravel()])
+                elif kind in ("Real", "Float64", "Float32"):
+                    (s.setReal if self.fmi_version.startswith("2") else getattr(s, "set" + kind))(vr, [float(value)])
+                elif kind in ("Integer", "Int32", "Int64", "Int16", "Int8", "UInt32", "UInt64", "UInt16", "UInt8", "Enumeration"):
+                    if isinstance(value, bool) or int(value) != value:
+                        raise FMUError(f"{self.label}: parameter {var.name!r} is an integer, got {value!r}")
+                    if self.fmi_version.startswith("2"):
+                        s.setInteger(vr, [int(value)])
+                    else:
+                        getattr(s, "set" + ("Int32" if kind == "Enumeration" else kind))(vr, [int(value)])
+                elif kind == "Boolean":
+                    s.setBoolean(vr, [bool(value)])
+                elif kind == "String":
+                    s.setString(vr, [str(value)])
+                else:
+                    raise FMUError(f"{self.label}: parameter {var.name!r} has unsupported type {kind}")
+            except (TypeError, ValueError):
+                raise FMUError(f"{self.label}: parameter {var.name!r} ({kind}) cannot take {value!r}") from None
+
+    def _log_fmi2(self, env, instance, status, category, message) -> None:
+        self._log.append(message.decode("utf-8", "replace").replace("%%", "%") if message else "")
+
+    def _log_fmi3(self, env, status, category, message) -> None:
+        self._log.append(message.decode("utf-8", "replace") if message else "")
+
+    def _last_log(self) -> str:
+        return f" ({self._log[-1]})" if self._log else ""
+
+    def close(self) -> None:
+        if getattr(self, "_loaded", False):
+            self._loaded = False
+            self._solver = None  # frees CVode before the library goes
+            try:
+                self._slave.terminate()
+            except Exception:
+                pass
+            try:
+                self._slave.freeInstance()
+            except Exception:
+                pass
+        self._cleanup()
+
+    def _cleanup(self) -> None:
+        shutil.rmtree(self._tmpdir, ignore_errors=True)
+
+    def __enter__(self) -> "FMUModel":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+REAL_TYPES = ("Real", "Float64", "Float32")
+SIGNAL_TYPES = ("Real", "Float64")  # a loop's signals travel as doubles (FMI 3 Float32 would need its own buffers)
+
+
+def read_fmu(path: str | Path, where: str = ""):
+    """The model description of an FMU this host can run, after the pre-run checks: the
+    file is an FMU, FMI 2.0 or 3.0, co-simulation or model exchange, with a binary for
+    this platform. Raises FMUError naming ``where``."""
+    from fmpy import platform, platform_tuple
+
+    path = Path(path)
+    where = where or path.name
+    if not path.is_file():
+        raise FMUError(f"{where}: FMU file {str(path)!r} not found")
+    check_archive(path, where)
+    from xml.etree import ElementTree
+
+    try:
+        with zipfile.ZipFile(path) as archive:
+            text = archive.read("modelDescription.xml")
+    except Exception as e:
+        raise FMUError(f"{where}: {path}: not a readable FMU ({_first_line(e)})") from None
+    try:
+        version = ElementTree.fromstring(text).get("fmiVersion") or "?"
+    except ElementTree.ParseError as e:
+        raise FMUError(f"{where}: {path}: modelDescription.xml is not well-formed XML ({_first_line(e)})") from None
+    if not (version.startswith("2.") or version.startswith("3.")):
+        raise FMUError(f"{where}: {path.name} is FMI {version}; supported are FMI 2.0 and 3.0 (re-export it as FMI 2 or 3)")
+    try:
+        md = read_model_description(str(path), validate=False)
+    except Exception as e:  # fmpy raises many kinds (zip, XML, attributes)
+        raise FMUError(f"{where}: {path}: not a readable FMU ({_first_line(e)})") from None
+    _schema_warning(path, where, version)
+    kinds = [k for k in (md.coSimulation, md.modelExchange) if k is not None]
+    if not kinds:
+        what = "scheduled execution only" if getattr(md, "scheduledExecution", None) is not None else "neither co-simulation nor model exchange"
+        raise FMUError(f"{where}: {path.name} is {what}; supported are co-simulation and model exchange")
+    folder = platform if version.startswith("2.") else platform_tuple
+    with zipfile.ZipFile(path) as archive:
+        names = archive.namelist()
+    kind = kinds[0]
+    binary = f"binaries/{folder}/{kind.modelIdentifier}.so"
+    if binary not in names:
+        have = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2 and n.split("/")[1]})
+        sources = any(n.startswith("sources/") and n.endswith(".c") for n in names)
+        hint = ("it has C sources: compile them with `fmpy compile` or re-export" if sources
+                else "re-export it for this platform")
+        raise FMUError(f"{where}: {path.name} has no binary for this platform ({binary} missing; it has "
+                       f"{', '.join(have) or 'no binaries'}); {hint}")
+    return md
+
+
+_SCHEMA_CHECKED: set[tuple] = set()
+
+
+def _schema_warning(path: Path, where: str, version: str) -> None:
+    """One warning line, once per file and process, when the model description breaks the
+    FMI schema but loads (Dymola 2023x's FMI 3 annotations): the FMU runs as it is."""
+    st = path.stat()
+    key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
+    if key in _SCHEMA_CHECKED:
+        return
+    _SCHEMA_CHECKED.add(key)
+    try:
+        read_model_description(str(path), validate=True)
+    except Exception as e:
+        lines = [l.strip(" -") for l in str(e).splitlines() if l.strip(" -")]
+        first = lines[1] if len(lines) > 1 else (lines[0] if lines else type(e).__name__)
+        more = f" and {len(lines) - 2} more" if len(lines) > 2 else ""
+        import sys
+
+        print(f"cosim: warning: {where}: {path.name}: modelDescription.xml does not follow the FMI {version} schema "
+              f"({first}{more}); loaded without validation", file=sys.stderr)
+
+
+MAX_UNCOMPRESSED = 1 << 30  # bytes: an FMU larger than 1 GiB unpacked is refused (zip bomb)
+MAX_ENTRIES = 10000
+
+
+def check_archive(path: Path, where: str) -> list[zipfile.ZipInfo]:
+    """The entries of the FMU archive ``path`` after the checks that precede any
+    extraction: a zip file holding modelDescription.xml, every entry a regular file or
+    folder whose name stays inside the extraction folder (no ``..``, absolute, drive or
+    backslash forms, no symbolic links), at most :data:`MAX_ENTRIES` entries and
+    :data:`MAX_UNCOMPRESSED` bytes unpacked. Raises FMUError naming ``where`` and the file."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            infos = archive.infolist()
+    except zipfile.BadZipFile:
+        raise FMUError(f"{where}: {path}: not an FMU (not a zip archive)") from None
+    except OSError as e:
+        raise FMUError(f"{where}: {path}: cannot be read ({_first_line(e)})") from None
+    if len(infos) > MAX_ENTRIES:
+        raise FMUError(f"{where}: {path}: refused, the archive has {len(infos)} entries (at most {MAX_ENTRIES})")
+    total = 0
+    for info in infos:
+        name = info.filename
+        if _unsafe_name(name):
+            raise FMUError(f"{where}: {path}: refused, archive entry {name!r} would be written outside the extraction folder")
+        mode = info.external_attr >> 16
+        if stat.S_ISLNK(mode):
+            raise FMUError(f"{where}: {path}: refused, archive entry {name!r} is a symbolic link")
+        if info.create_system == 3 and stat.S_IFMT(mode) not in (0, stat.S_IFREG, stat.S_IFDIR):
+            raise FMUError(f"{where}: {path}: refused, archive entry {name!r} is not a regular file or folder")
+        if info.flag_bits & 0x1:
+            raise FMUError(f"{where}: {path}: refused, archive entry {name!r} is encrypted")
+        total += info.file_size
+    if total > MAX_UNCOMPRESSED:
+        raise FMUError(f"{where}: {path}: refused, the archive unpacks to {total / 2**20:.0f} MiB "
+                       f"(at most {MAX_UNCOMPRESSED / 2**20:.0f} MiB)")
+    if "modelDescription.xml" not in {i.filename for i in infos}:
+        raise FMUError(f"{where}: {path}: not an FMU (the archive has no modelDescription.xml)")
+    return infos
+
+
+def _unsafe_name(name: str) -> bool:
+    """An archive name that is absolute, has a drive or a backslash, or climbs with ``..``."""
+    if not name or "\\" in name or "\0" in name or name.startswith("/") or (len(name) > 1 and name[1] == ":"):
+        return True
+    return any(part == ".." for part in name.split("/"))
+
+
+def extract_archive(path: Path, infos: list[zipfile.ZipInfo], folder: str) -> None:
+    """Extract the checked entries of ``path`` into ``folder``, no byte beyond the sizes
+    the archive declares (zipfile stops every entry at its declared size and checks its CRC)."""
+    root = os.path.realpath(folder)
+    with zipfile.ZipFile(path) as archive:
+        for info in infos:
+            target = os.path.realpath(os.path.join(root, info.filename))
+            if os.path.commonpath([root, target]) != root:  # defensive: check_archive refused these
+                raise FMUError(f"{path}: archive entry {info.filename!r} escapes the extraction folder")
+            archive.extract(info, root)
+
+
+def check_start_value(var, value, where: str, fmu: str, variables: dict | None = None, structural: dict | None = None) -> None:
+    """A start value must go to a variable the importer may set before initialisation:
+    an input, or a non-constant parameter / variable with initial exact or approx. An FMI 3
+    array takes a list (nested lists for a matrix, row-major) of its size (checked when
+    ``variables`` are given; ``structural``: the structural parameters the experiment sets)."""
+    if var.variability == "constant":
+        raise FMUError(f"{where}: {fmu}: {var.name!r} is a constant and cannot be set")
+    if var.causality == "calculatedParameter":
+        raise FMUError(f"{where}: {fmu}: {var.name!r} is a calculated parameter (computed by the FMU from the others)")
+    if var.causality == "independent":
+        raise FMUError(f"{where}: {fmu}: {var.name!r} is the independent variable (time)")
+    if var.causality in ("output", "local") and (var.initial or "calculated") == "calculated":
+        raise FMUError(f"{where}: {fmu}: {var.name!r} is a {var.causality} the FMU calculates (no start value to set); "
+                       f"set a parameter or an input instead")
+    kind = var.type
+    dims = getattr(var, "dimensions", None)
+    if isinstance(value, (list, tuple)) or dims:
+        if not dims:
+            raise FMUError(f"{where}: {fmu}: {var.name!r} is a scalar {kind}, expected one value, got a list")
+        if kind not in REAL_TYPES or not isinstance(value, (list, tuple)):
+            raise FMUError(f"{where}: {fmu}: {var.name!r} is an array of {kind}; expected a list of numbers "
+                           f"(nested lists for a matrix, row-major), got {value!r}")
+        import numpy as np
+
+        try:
+            flat = np.asarray(value, dtype=float).ravel()
+        except (TypeError, ValueError):
+            raise FMUError(f"{where}: {fmu}: {var.name!r}: expected a list of numbers (rows of equal length), got {value!r}") from None
+        if not np.all(np.isfinite(flat)):
+            raise FMUError(f"{where}: {fmu}: {var.name!r}: entries must be finite numbers")
+        if variables is not None:
+            size = math.prod(array_shape(var, variables, structural or {}))
+            if flat.size != size:
+                raise FMUError(f"{where}: {fmu}: {var.name!r} has {size} elements (shape "
+                               f"{array_shape(var, variables, structural or {})}), got {flat.size} values")
+        return
+    if kind in REAL_TYPES:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise FMUError(f"{where}: {fmu}: {var.name!r} is {kind}, expected a finite number, got {value!r}")
+    elif kind == "Boolean":
+        if not isinstance(value, bool):
+            raise FMUError(f"{where}: {fmu}: {var.name!r} is Boolean, expected true or false, got {value!r}")
+    elif kind == "String":
+        if not isinstance(value, str):
+            raise FMUError(f"{where}: {fmu}: {var.name!r} is a String, expected text, got {value!r}")
+    elif isinstance(value, bool) or not isinstance(value, (int, float)) or int(value) != value:
+        raise FMUError(f"{where}: {fmu}: {var.name!r} is {kind}, expected an integer, got {value!r}")
+
+
+def variable_names(path: str | Path, causality: str | None = None) -> list[str]:
+    md = read_model_description(str(path), validate=False)
+    return [v.name for v in md.modelVariables if causality is None or v.causality == causality]
+
+
+def _lookup(variables: dict, name: str, causalities: tuple[str, ...], where: str, role: str, fmu: str):
+    var = variables.get(name)
+    if var is None or var.causality not in causalities:
+        candidates = [n for n, v in variables.items() if v.causality in causalities]
+        close = difflib.get_close_matches(name, candidates, n=3)
+        if not close:  # a physical word may be in the description ("torque" for tau)
+            close = [n for n in candidates if name.lower() in (variables[n].description or "").lower()][:3]
+        if var is not None:
+            hint = f"it is a {var.causality}"
+        elif close:
+            hint = "did you mean " + " or ".join(repr(c) for c in close) + "?"
+        elif not candidates:
+            hint = f"it has no {'/'.join(causalities)} variables at all"
+        else:
+            shown = ", ".join(candidates[:12]) + (" ..." if len(candidates) > 12 else "")
+            hint = f"its {'/'.join(causalities)} variables are: {shown}"
+        raise FMUError(f"{where}: {fmu} has no {role} variable {name!r} ({hint})")
+    return var
+
+
+def _tolerance(md) -> float | None:
+    """The defaultExperiment's relative tolerance, if the FMU gives one."""
+    d = md.defaultExperiment
+    try:
+        return float(d.tolerance) if d is not None and d.tolerance not in (None, "") else None
+    except (TypeError, ValueError):
+        return None
+
+
+def element(variables: dict, name: str, causalities: tuple[str, ...], where: str, role: str, fmu: str):
+    """(variable, indices or None) for ``name``: a variable, or ``v[i]`` / ``v[i,j]`` an
+    element of the FMI 3 array variable ``v`` (1-based)."""
+    if name not in variables and name.endswith("]") and "[" in name:
+        base, _, rest = name[:-1].partition("[")
+        var = variables.get(base)
+        if var is not None and getattr(var, "dimensions", None):
+            try:
+                index = [int(i) for i in rest.split(",")]
+            except ValueError:
+                raise FMUError(f"{where}: {fmu}: {name!r}: expected integer indices, e.g. {base}[1]") from None
+            if len(index) != len(var.dimensions):
+                raise FMUError(f"{where}: {fmu}: {name!r}: {base} has {len(var.dimensions)} dimension(s), got {len(index)} index(es)")
+            _lookup(variables, base, causalities, where, role, fmu)  # the causality check
+            return var, index
+    var = _lookup(variables, name, causalities, where, role, fmu)
+    if getattr(var, "dimensions", None):
+        first = ",".join("1" for _ in var.dimensions)
+        raise FMUError(f"{where}: {fmu}: {name!r} is an array; a loop signal is one element of it, e.g. '{name}[{first}]'")
+    return var, None
+
+
+def array_shape(var, variables: dict, structural: dict) -> list[int]:
+    """The shape of ``var`` ([] for a scalar): its dimensions' fixed sizes, or the values of
+    the structural parameters they name (``structural``: those the experiment sets)."""
+    by_vr = {v.valueReference: v for v in variables.values()}
+    shape = []
+    for d in getattr(var, "dimensions", None) or []:
+        if d.start is not None:
+            shape.append(int(d.start))
+        else:
+            p = by_vr[d.valueReference]
+            shape.append(int(structural.get(p.name, p.start)))
+    return shape
+
+
+def flat_index(index: list[int] | None, shape: list[int], name: str, where: str, fmu: str) -> int | None:
+    """Row-major position of the 1-based ``index`` in an array of ``shape``; FMUError outside."""
+    if index is None:
+        return None
+    flat = 0
+    for i, n in zip(index, shape):
+        if not 1 <= i <= n:
+            raise FMUError(f"{where}: {fmu}: {name!r}: index {i} outside 1..{n} (shape {shape})")
+        flat = flat * n + (i - 1)
+    return flat
+
+
+def _layout(elements) -> tuple[list[int], int, list[int] | None]:
+    """Unique value references, total values, and each element's position (None: one value
+    per reference, in order — the plain scalar case)."""
+    vrs, offsets, total, pos = [], {}, 0, []
+    for var, index, size in elements:
+        vr = var.valueReference
+        if vr not in offsets:
+            offsets[vr] = total
+            vrs.append(vr)
+            total += size
+        pos.append(offsets[vr] + (index or 0))
+    if total == len(elements) and pos == list(range(total)):
+        return vrs, total, None
+    return vrs, total, pos
+
+
+def _first_line(e: BaseException) -> str:
+    text = str(e).strip() or type(e).__name__
+    return text.splitlines()[0]

@@ -1,0 +1,368 @@
+"""The LTI model of a third-party FMU around its operating point: x' = A x + B u + Bw w, y = C x + D u.
+
+The utility function (eq. 13) and the wave variables' IPESH response need the plant's
+matrices; a third-party FMU only gives its equations to a solver. Two ways, by what the
+FMU offers:
+
+* ``model_exchange``: central finite differences of the derivatives and the output in the
+  states and inputs, through the ME interface (setContinuousStates / get derivatives), at
+  the initial state and the inputs' start values. The states are the FMU's continuous
+  states, named by its ModelStructure.
+* ``identification`` (co-simulation only): step the FMU with ``samples`` steps of
+  ``step`` s, each input a random ±``amplitude`` around its start value, and fit by least
+  squares the sampled system x(k+1) = Φ x(k) + Γ u(k) + c. With the states named
+  (``states:`` in the YAML) x is read from those variables; otherwise an ARX model of the
+  output of the lowest order that fits (or ``order``) gives x in observer form. Then
+  A = log(Φ)/h, B = F1⁻¹ Γ (F1 = ∫0^h e^{As} ds: exact for a held input); C from
+  y(k) = C x(k) + c, D from the output's jump when the input is set without a step.
+
+The result is in the loop's units (``input_scale``/``output_scale`` applied to B, C, D)
+and the state of the FMU's: the b blocks read x from the named variables.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.linalg import logm
+
+from cosim.errors import FMUError
+from cosim.fmu.instance import FMUModel, _first_line, read_fmu
+from cosim.control.lti import LTI
+from cosim.control.ipesh import integrals
+
+
+@dataclass(frozen=True)
+class Linearization:
+    lti: Any  # cosim.control.lti.LTI
+    states: tuple[str, ...]  # FMU variables holding x; empty for a black-box (ARX) model
+    method: str  # "model_exchange" | "identification" | "identification (ARX, order n)"
+    residual: float  # relative RMS residual of the fit (0 for finite differences)
+    operating_point: dict[str, float]  # x, u, y at which the model holds
+
+
+_CACHE: dict[tuple, Linearization] = {}
+IDENTIFICATION_TOLERANCE = 1e-10
+
+
+def linearize(path: str | Path, input: str, output: str, disturbance: str | None = None,
+              start_values: dict[str, Any] | None = None, states: list[str] | None = None,
+              method: str = "auto", amplitude: float = 1e-3, step: float = 0.01, samples: int = 400,
+              order: int | None = None, input_scale: float = 1.0, output_scale: float = 1.0,
+              where: str = "", about: str = "start") -> Linearization:
+    """The LTI model of the FMU at ``path`` (see the module docstring); cached per file."""
+    path = Path(path)
+    where = where or path.name
+    md = read_fmu(path, where)
+    st = path.stat()
+    key = (str(path.resolve()), st.st_mtime_ns, st.st_size, input, output, disturbance,
+           tuple(sorted((k, repr(v)) for k, v in (start_values or {}).items())), tuple(states or ()),
+           method, amplitude, step, samples, order, input_scale, output_scale, about)
+    hit = _CACHE.get(key)
+    if hit is not None:
+        return hit
+    if method == "auto":
+        method = "model_exchange" if md.modelExchange is not None else "identification"
+    if method == "model_exchange":
+        if md.modelExchange is None:
+            raise FMUError(f"{where}.linearization.method: {path.name} has no model exchange interface "
+                           f"(use identification)")
+        A, B, C, D, Bw, names, op, label = _finite_differences(path, input, output, disturbance, start_values, where, about)
+        residual = 0.0
+    else:
+        if md.coSimulation is None:
+            raise FMUError(f"{where}.linearization.method: {path.name} has no co-simulation interface "
+                           f"(use model_exchange)")
+        A, B, C, D, Bw, names, op, residual, label = _identify(
+            path, input, output, disturbance, start_values, states, amplitude, step, samples, order, where)
+    B, C, D = B * input_scale, C * output_scale, D * output_scale * input_scale
+    n = A.shape[0]
+    x_op = np.asarray(op.get("x") or np.zeros(n), float).reshape(n) if n else np.zeros(0)
+    f_op = np.asarray(op.get("dx") or np.zeros(n), float).reshape(n) if n else np.zeros(0)
+    u = op.get("u") or [0.0]
+    lti = LTI(A, B, C, D, Bw, np.zeros(n), x_op=x_op, u_op=float(u[0]) / input_scale,
+              w_op=float(u[1]) if disturbance and len(u) > 1 else 0.0, y_op=float((op.get("y") or [0.0])[0]) * output_scale,
+              f_op=f_op)
+    result = Linearization(lti, tuple(names), label, float(residual), op)
+    _CACHE[key] = result
+    return result
+
+
+# ------------------------------------------------------------------ model exchange
+
+
+def _finite_differences(path, input, output, disturbance, start_values, where, about="start"):
+    """A, B, C, D (and Bw) at the operating point through the ME interface: the FMU's
+    directional derivatives where it provides them, else central differences.
+
+    Every evaluation sets the states and the inputs afresh before each read, and reads the
+    outputs before the derivatives — the order the FMI standard leaves open and exporters
+    differ on (OpenModelica computes outputs lazily and returns stale ones after a
+    derivative evaluation)."""
+    inputs = [input] + ([disturbance] if disturbance else [])
+    model = FMUModel(path, inputs, [output], start_values, label=f"{Path(path).stem}-linearize", where=where, kind="ME")
+    name = Path(path).name
+    try:
+        fmu, md, n = model._slave, model.model_description, model.n_states
+        fmi2 = md.fmiVersion.startswith("2")
+        names = _state_names(md, n)
+        get_dx = fmu.getDerivatives if fmi2 else fmu.getContinuousStateDerivatives
+        xbuf = (np.ctypeslib.ctypes.c_double * max(1, n))()
+        dxbuf = (np.ctypeslib.ctypes.c_double * max(1, n))()
+        if n:
+            fmu.getContinuousStates(xbuf, n)
+        x_start = np.array(xbuf[:n], dtype=float)
+        u0 = np.array(model.current_inputs(), dtype=float)
+
+        def put(x, u):
+            if n:
+                xbuf[:n] = list(x)
+                fmu.setContinuousStates(xbuf, n)
+            model._u_raw[:len(u)] = list(u)
+            model._push_inputs()
+
+        def f(x, u):
+            put(x, u)
+            model._pull_outputs()
+            y = np.array(model._y_raw[:1], dtype=float)
+            put(x, u)
+            if n:
+                get_dx(dxbuf, n)
+            return np.array(dxbuf[:n], dtype=float), y
+
+        x0 = x_start if about == "start" else _steady_state(f, x_start, u0, where, name)
+        dx0, y0 = f(x0, u0)
+        dd = _directional(model, md, n, x0, u0, put) if _provides_dd(md, model, path) else None
+        if dd is not None:
+            jac_x, jac_u = dd
+            method = "model_exchange (directional derivatives)"
+        else:
+            jac_x, jac_u = _central(f, x0, u0)
+            method = "model_exchange"
+        put(x0, u0)
+    except FMUError:
+        raise
+    except Exception as e:  # an FMI call failed: name the FMU and the call
+        raise FMUError(f"{where}.linearization: {name}: {_first_line(e)}{model._last_log()}") from None
+    finally:
+        model.close()
+    A, C = jac_x[:n], jac_x[n:]
+    B, D = jac_u[:n, :1], jac_u[n:, :1]
+    Bw = jac_u[:n, 1:2] if disturbance else np.zeros((n, 0))
+    op = {"about": about, "x": x0.tolist(), "u": u0.tolist(), "y": y0.tolist(), "dx": dx0.tolist(),
+          "x_start": x_start.tolist()}
+    return A, B, C, D, Bw, names, op, method
+
+
+def _state_names(md, n: int) -> list[str]:
+    names = []
+    for d in md.derivatives:
+        state = d.variable.derivative
+        if state is None:
+            names.append(f"x[{len(names) + 1}]")
+        elif getattr(state, "dimensions", None):  # an FMI 3 array of states: one name per element
+            size = max(1, n - len(md.derivatives) + 1)
+            names += [f"{state.name}[{i + 1}]" for i in range(size)]
+        else:
+            names.append(state.name)
+    return names[:n]
+
+
+def _central(f, x0, u0):
+    """[∂(dx, y)/∂x, ∂(dx, y)/∂u] by central differences: truncation O(δ²), rounding
+    O(ε/δ); δ ~ ε^(1/3) balances them."""
+    n, m = len(x0), len(u0)
+    ny = len(f(x0, u0)[1])
+    jac_x, jac_u = np.zeros((n + ny, n)), np.zeros((n + ny, m))
+    for jac, base, other, first in ((jac_x, x0, u0, True), (jac_u, u0, x0, False)):
+        for j in range(len(base)):
+            d = 6e-6 * max(1.0, abs(base[j]))
+            e = np.zeros(len(base))
+            e[j] = d
+            (fp, yp), (fm, ym) = (f(base + e, other), f(base - e, other)) if first else (f(other, base + e), f(other, base - e))
+            jac[:, j] = np.concatenate([fp - fm, yp - ym]) / (2 * d)
+    return jac_x, jac_u
+
+
+def _provides_dd(md, model, path) -> bool:
+    """Directional derivatives are used when the FMU declares them and every known and
+    unknown is a scalar variable (array elements would need FMI 3 seeds per element).
+
+    FMI 3 spells the flag ``providesDirectionalDerivatives``; fmpy reads only FMI 2's
+    singular name, so the FMI 3 flag is read from the model description itself."""
+    me = md.modelExchange
+    declared = bool(getattr(me, "providesDirectionalDerivative", False))
+    if not declared and not md.fmiVersion.startswith("2"):
+        import zipfile
+        from xml.etree import ElementTree
+
+        with zipfile.ZipFile(path) as archive:
+            root = ElementTree.fromstring(archive.read("modelDescription.xml"))
+        node = root.find("ModelExchange")
+        declared = node is not None and node.get("providesDirectionalDerivatives") == "true"
+    if not declared:
+        return False
+    scalar = all(not getattr(d.variable, "dimensions", None) for d in md.derivatives)
+    return scalar and model._in_pos is None and model._out_pos is None and all(d.variable.derivative is not None for d in md.derivatives)
+
+
+def _directional(model, md, n, x0, u0, put):
+    """The Jacobian from fmi2/fmi3GetDirectionalDerivative, one known at a time."""
+    fmu = model._slave
+    states = [d.variable.derivative.valueReference for d in md.derivatives][:n]
+    derivatives = [d.variable.valueReference for d in md.derivatives][:n]
+    inputs = [v.valueReference for v in model.in_vars]
+    unknowns = derivatives + [v.valueReference for v in model.out_vars[:1]]
+    put(x0, u0)
+    columns = [fmu.getDirectionalDerivative(unknowns, [vr], [1.0]) for vr in states + inputs]
+    J = np.array(columns, dtype=float).T.reshape(len(unknowns), len(states) + len(inputs))
+    return J[:, :n], J[:, n:]
+
+
+def _steady_state(f, x_start, u0, where, name):
+    """x with f(x, u0) = 0 near the FMU's start (scipy's hybrid Powell): the operating point
+    of ``linearization.about: steady``."""
+    from scipy.optimize import root
+
+    if not len(x_start):
+        return x_start
+    sol = root(lambda x: f(x, u0)[0], x_start, method="hybr", options={"xtol": 1e-12})
+    residual = float(np.max(np.abs(f(sol.x, u0)[0])))
+    scale = max(1.0, float(np.max(np.abs(f(x_start, u0)[0]))))
+    if not np.all(np.isfinite(sol.x)) or residual > 1e-8 * scale:
+        raise FMUError(f"{where}.linearization.about: {name} has no steady state near its start for the inputs' start "
+                       f"values (|dx/dt| = {residual:.3g} after the solve: {sol.message}); use about: start")
+    return sol.x
+
+
+# ------------------------------------------------------------------ identification
+
+
+def _identify(path, input, output, disturbance, start_values, states, amplitude, h, N, order, where):
+    """The sampled model from two runs of the FMU from its start: one with the inputs held
+    at their start values (the free response — the FMU may start away from a rest), one
+    with the ±amplitude excitation; their difference is the forced response from rest,
+    which an affine plant follows exactly."""
+    inputs = [input] + ([disturbance] if disturbance else [])
+    states = list(states or [])
+    nu = len(inputs)
+    rng = np.random.default_rng(12345)
+    excitation = amplitude * rng.choice([-1.0, 1.0], size=(N, nu))
+
+    def run(excite: bool):
+        # a measurement: the FMU's own solver as tight as it goes (Dymola's default 1e-4 buries
+        # a 1e-3 excitation's response in integration error)
+        model = FMUModel(path, inputs, [output] + states, start_values, label=f"{Path(path).stem}-identify", where=where,
+                         kind="CS", tolerance=IDENTIFICATION_TOLERANCE)
+        try:
+            u0 = np.array(model.current_inputs()[:nu])
+            U = u0 + (excitation if excite else np.zeros_like(excitation))
+            Y = np.zeros((N + 1, 1 + len(states)))
+            Y[0] = list(model.y)
+            for k in range(N):
+                for i in range(nu):
+                    model.u[i] = U[k, i]
+                model.step(k * h, h)
+                Y[k + 1] = list(model.y)
+            # feedthrough: the output's jump when the input alone changes
+            y_before = model.y[0]
+            model.u[0] = U[-1, 0] + amplitude
+            model.set_inputs(N * h)
+            return u0, U, Y, (model.y[0] - y_before) / amplitude
+        except FMUError:
+            raise
+        except Exception as e:
+            raise FMUError(f"{where}: identification of {Path(path).name} failed: {_first_line(e)}{model._last_log()}") from None
+        finally:
+            model.close()
+
+    u0, U, Y, d = run(True)
+    _, _, Y_free, _ = run(False)
+    D = np.array([[d]])
+    dU, dY = U - u0, Y - Y_free
+    y = dY[:, 0]
+    op = {"x": Y[0, 1:].tolist(), "u": u0.tolist(), "y": [float(Y[0, 0])]}
+    if states:
+        X = dY[:, 1:]
+        Phi, Gam, residual = _fit_state(X, dU)
+        # y(k+1) is read with u(k) still applied: y(k+1) = C x(k+1) + D u(k)
+        Cfit, cres = _lstsq(np.column_stack([X[1:], np.ones(N)]), y[1:] - D[0, 0] * dU[:, 0])
+        C = Cfit[:-1].reshape(1, -1)
+        residual = max(residual, cres)
+        label, names = "identification", states
+    else:
+        Phi, Gam, C, residual, n = _fit_arx(y, dU, order)
+        label, names = f"identification (ARX, order {n})", []
+    A, B_all = _continuous(Phi, Gam, h, where, Path(path).name)
+    if states:  # the drift at the start, from the free response's first step: x(h) − x(0) = F1 f_op
+        _, F1, _ = integrals(A, h)
+        op["dx"] = np.linalg.solve(F1, Y_free[1, 1:] - Y_free[0, 1:]).tolist()
+    B, Bw = B_all[:, :1], B_all[:, 1:2] if disturbance else np.zeros((A.shape[0], 0))
+    return A, B, C, D, Bw, names, op, residual, label
+
+
+def _start(model: FMUModel, var) -> float:
+    return float(var.start) if var.start not in (None, "") else 0.0
+
+
+def _lstsq(M, b):
+    coef, *_ = np.linalg.lstsq(M, b, rcond=None)
+    r = b - M @ coef
+    scale = np.linalg.norm(b - np.mean(b, axis=0)) or 1.0
+    return coef, float(np.linalg.norm(r) / scale)
+
+
+def _fit_state(X, U):
+    """Φ, Γ of x(k+1) = Φ x(k) + Γ u(k) + c by least squares."""
+    N, n = U.shape[0], X.shape[1]
+    M = np.column_stack([X[:-1], U, np.ones(N)])
+    coef, residual = _lstsq(M, X[1:])
+    return coef[:n].T, coef[n:n + U.shape[1]].T, residual
+
+
+def _fit_arx(y, U, order):
+    """y(k) = Σ a_i y(k−i) + Σ b_i u(k−i) + c, realized in observer canonical form."""
+    N, nu = U.shape
+    fits = []
+    for n in ([order] if order else range(1, 7)):
+        rows = range(n, N + 1)
+        cols = [[y[k - i] for k in rows] for i in range(1, n + 1)]
+        cols += [[U[k - i, j] for k in rows] for j in range(nu) for i in range(1, n + 1)]
+        M = np.column_stack(cols + [np.ones(len(rows))])
+        coef, residual = _lstsq(M, y[n:])
+        fits.append((n, coef, residual))
+        if order is None and residual < 1e-7:
+            break
+    best = min(r for _, _, r in fits)
+    # the lowest order within a factor 10 of the best fit (more only fits the nonlinearity)
+    n, coef, residual = next(f for f in fits if f[2] <= max(10 * best, 1e-7))
+    a = coef[:n]
+    Phi = np.zeros((n, n))
+    Phi[:, 0] = a
+    Phi[: n - 1, 1:] = np.eye(n - 1)
+    Gam = np.column_stack([coef[n + j * n: n + (j + 1) * n] for j in range(nu)])
+    C = np.zeros((1, n))
+    C[0, 0] = 1.0
+    return Phi, Gam, C, residual, n
+
+
+def _continuous(Phi, Gam, h, where, name):
+    """A = log(Φ)/h, B = F1⁻¹ Γ; FMUError if Φ has no real logarithm (step too long)."""
+    L = logm(Phi)
+    if np.iscomplexobj(L):
+        if np.max(np.abs(L.imag)) > 1e-8 * max(1.0, np.max(np.abs(L.real))):
+            raise FMUError(f"{where}.linearization: the sampled model of {name} has no real logarithm "
+                           f"(a pole on the negative real axis): shorten linearization.step")
+        L = L.real
+    A = L / h
+    _, F1, _ = integrals(A, h)
+    return A, np.linalg.solve(F1, Gam)
+
+
+def max_relative_error(M, ref) -> float:
+    """max |M − ref| / max(|ref|) (for reports and tests)."""
+    M, ref = np.asarray(M, float), np.asarray(ref, float)
+    return float(np.max(np.abs(M - ref)) / max(np.max(np.abs(ref)), 1e-300))

@@ -1,0 +1,1 @@
+"""The experiment: its schema, YAML reading and --set overrides, error locations, semantic checks, the budget."""

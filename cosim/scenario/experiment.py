@@ -1,0 +1,885 @@
+"""The experiment file: a typed schema (pydantic), safe YAML loading and ``--set`` overrides.
+
+Every error becomes one :class:`~cosim.errors.ConfigError` line naming the file, the line,
+the field by its dotted path (the same paths ``--set`` and sweeps use) and what was
+expected. YAML is loaded with ``yaml.SafeLoader``: no object construction from tags.
+"""
+
+from __future__ import annotations
+
+import difflib
+import re
+from pathlib import Path
+from typing import Annotated, Any, Literal, Union
+
+import yaml
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from cosim.errors import ConfigError
+from cosim.scenario.locations import locate, yaml_line
+
+PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegativeFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+Probability = Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)]
+# A name that becomes a directory (runs/<name>) or part of a flow name (<loop>/sensor): one
+# path component, no separators or control characters.
+def _not_dots(name: str) -> str:
+    if name in (".", ".."):
+        raise ValueError(f"expected a name, not {name!r}")
+    return name
+
+
+Name = Annotated[str, Field(min_length=1, max_length=100, pattern=r"^[^/\\\x00-\x1f\x7f]+$"), AfterValidator(_not_dots)]
+MSDU_MAX = 2304  # bytes: the largest 802.11 MAC service data unit (IEEE Std 802.11-2016 §9.2.4.7)
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Reference(Strict):
+    """r(t) = offset + amplitude·sin(2π t / period), or per sample r[k] = … sin(2π k / samples).
+
+    The paper defines r per sample (r[k] = sin(2πk/80)); with an adaptive sampling time that
+    would change the trajectory itself, so the default is time-based (see paper/NOTES.md).
+    """
+
+    kind: Literal["sine"] = "sine"
+    period: PositiveFloat = 1.0
+    amplitude: FiniteFloat = 1.0
+    offset: FiniteFloat = 0.0
+    form: Literal["time", "per_sample"] = "time"
+    samples: Annotated[int, Field(gt=0)] = 80
+
+
+class Bursts(Strict):
+    """The disturbance is on during [start + k·every, start + k·every + duration)."""
+
+    every: PositiveFloat = 15.0
+    duration: PositiveFloat = 1.0
+    start: NonNegativeFloat = 0.0
+
+    @model_validator(mode="after")
+    def _duration_fits(self) -> "Bursts":
+        if self.duration > self.every:
+            raise ValueError(f"duration ({self.duration}) must not exceed every ({self.every})")
+        return self
+
+
+class Disturbance(Strict):
+    """White noise of power spectral density ``psd`` on the plant's disturbance input."""
+
+    psd: NonNegativeFloat
+    input: str | None = None
+    bursts: Bursts | None = None
+
+
+class UtilityTable(Strict):
+    """A user-supplied utility U at sampling times T (instead of the model's eq. 13)."""
+
+    periods: Annotated[list[PositiveFloat], Field(min_length=2)]
+    values: Annotated[list[Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)]], Field(min_length=2)]
+
+    @model_validator(mode="after")
+    def _same_length(self) -> "UtilityTable":
+        if len(self.periods) != len(self.values):
+            raise ValueError(f"periods ({len(self.periods)}) and values ({len(self.values)}) must have the same length")
+        if len(set(self.periods)) != len(self.periods):
+            raise ValueError("periods must be distinct")
+        return self
+
+
+class Linearization(Strict):
+    """How a third-party FMU's LTI model (utility, wave variables) is obtained.
+
+    ``auto``: finite differences through model exchange if the FMU has it, else
+    identification from a short random excitation through co-simulation (``step`` s per
+    sample, ``samples`` samples, inputs ±``amplitude`` around their start values).
+    ``order``: the model order identified when the states are unknown (default: found
+    from the data). ``about``: the operating point — the FMU's own start (its initial
+    state and the inputs' start values: ``start``) or the steady state it reaches with those
+    inputs (``steady``, found with model exchange); the model is in deviations from it.
+    """
+
+    method: Literal["auto", "model_exchange", "identification"] = "auto"
+    about: Literal["start", "steady"] = "start"
+    amplitude: PositiveFloat = 1e-3
+    step: PositiveFloat = 0.01
+    samples: Annotated[int, Field(ge=20, le=100000)] = 400
+    order: Annotated[int, Field(ge=1, le=8)] | None = None
+
+
+class Endpoint(Strict):
+    """A plant or a controller: a built-in model name or a path to an ``.fmu``.
+
+    For a third-party FMU: ``input``/``output`` name its variables (``cosim inspect``),
+    ``parameters`` set start values, ``input_scale``/``output_scale`` convert between the
+    loop's signals and the FMU's (FMU input = input_scale·u, y = output_scale·FMU output),
+    ``states`` name the variables holding its state (needed by wave variables when the FMU
+    has no model exchange), ``linearization`` how its LTI model is found; ``isolate``
+    runs the FMU in a separate process, so that a crash of its native code fails the run
+    with a message instead of taking the co-simulation down.
+    """
+
+    fmu: str
+    fmi: Literal[2, 3] = 2
+    parameters: dict[str, Any] = Field(default_factory=dict)
+    input: str | None = None
+    output: str | None = None
+    input_scale: Annotated[float, Field(allow_inf_nan=False)] = 1.0
+    output_scale: Annotated[float, Field(allow_inf_nan=False)] = 1.0
+    states: list[str] | None = None
+    linearization: Linearization = Linearization()
+    node: str | None = None
+    disturbance: Disturbance | None = None
+    isolate: bool = False
+
+    @model_validator(mode="after")
+    def _scales_nonzero(self) -> "Endpoint":
+        for key in ("input_scale", "output_scale"):
+            if getattr(self, key) == 0:
+                raise ValueError(f"{key} must be nonzero")
+        return self
+
+
+class Sampling(Strict):
+    """How the loop's sampling time T_h is chosen.
+
+    ``fixed``: constant ``period``. ``adaptive``: the cross-layer algorithm sets T_h from
+    the prices the network carries (``period`` is where it starts), under the delay
+    requirement D_h: ``optimal`` (Table I's adjustment, from the W^l lower bound) or a
+    fixed number of seconds (the paper's baselines 0.05 and 0.0085). T_h stays within
+    [min_period, max_period]. ``phase`` offsets the loop's instants (first at t = 0, then
+    φ + k·T): ``aligned`` (φ = 0, all loops sample together), ``random`` (φ uniform in
+    [0, period) from the seed, as independent clocks) or φ in seconds.
+    """
+
+    policy: Literal["fixed", "adaptive"] = "fixed"
+    period: PositiveFloat
+    delay_requirement: Union[Literal["optimal"], PositiveFloat] = "optimal"
+    min_period: PositiveFloat = 0.002
+    max_period: PositiveFloat = 0.4
+    phase: Union[Literal["aligned", "random"], NonNegativeFloat] = "aligned"
+
+    @model_validator(mode="after")
+    def _bounds(self) -> "Sampling":
+        if not self.min_period <= self.period <= self.max_period and self.policy == "adaptive":
+            raise ValueError(f"period {self.period} must lie in [min_period {self.min_period}, max_period {self.max_period}]")
+        if not isinstance(self.phase, str) and self.phase >= self.period:
+            raise ValueError(f"phase {self.phase} s must lie in [0, period {self.period}): the offset of the loop's instants")
+        return self
+
+
+class Wave(Strict):
+    """Wave-variable transform on both sides of the network (paper Fig. 3).
+
+    ``b`` is the wave impedance; ``auto`` takes the controller's IPESH feedthrough D_d at
+    the initial sampling time, which makes the controller side reflectionless.
+    ``fill`` is what a side uses when no new wave arrived: ``zero`` (passive, the
+    literature's dropout rule), ``energy_hold`` (hold the last wave as far as the energy
+    received allows: passive too) or ``hold`` (plain hold: not passive, for comparison).
+    """
+
+    enabled: bool = True
+    b: Union[PositiveFloat, Literal["auto"]] = "auto"
+    fill: Literal["zero", "energy_hold", "hold"] = "zero"
+
+
+class Loop(Strict):
+    """One loop; ``utility`` (a table of U at sampling times) replaces the utility function
+    the adaptive policy would compute from the models (eq. 13)."""
+
+    name: Name
+    plant: Endpoint
+    controller: Endpoint
+    sampling: Sampling
+    wave: Wave = Wave()
+    utility: UtilityTable | None = None
+
+    @field_validator("controller")
+    @classmethod
+    def _controller_has_no_disturbance(cls, v: Endpoint) -> Endpoint:
+        if v.disturbance is not None:
+            raise ValueError("a disturbance acts on the plant, not on the controller")
+        return v
+
+
+class NetworkBase(Strict):
+    capacity: PositiveFloat = 2e6
+    packet_size: Annotated[int, Field(gt=0, le=65535)] = 260  # bytes
+
+
+class IdealNetwork(NetworkBase):
+    """No delay, no loss: isolates the discretization error."""
+
+    kind: Literal["ideal"]
+
+
+class FixedNetwork(NetworkBase):
+    """Constant delay and independent (Bernoulli) loss per packet."""
+
+    kind: Literal["fixed"]
+    delay: NonNegativeFloat = 0.0
+    loss: Annotated[float, Field(ge=0, lt=1, allow_inf_nan=False)] = 0.0
+
+
+class LineTopology(Strict):
+    n: Annotated[int, Field(ge=2)]
+    spacing: PositiveFloat
+
+
+class GridTopology(Strict):
+    rows: Annotated[int, Field(ge=1)]
+    cols: Annotated[int, Field(ge=1)]
+    spacing: PositiveFloat
+
+
+class RandomTopology(Strict):
+    n: Annotated[int, Field(ge=2)]
+    area: Union[PositiveFloat, tuple[PositiveFloat, PositiveFloat]]
+    seed: Annotated[int, Field(ge=0)] = 0
+
+
+class Topology(Strict):
+    """Node positions [m]: explicit ``nodes`` or one generator (``line``, ``grid``, ``random``)."""
+
+    nodes: Annotated[dict[Name, tuple[FiniteFloat, FiniteFloat]], Field(min_length=2)] | None = None
+    line: LineTopology | None = None
+    grid: GridTopology | None = None
+    random: RandomTopology | None = None
+
+    @model_validator(mode="after")
+    def _exactly_one(self) -> "Topology":
+        given = [k for k in ("nodes", "line", "grid", "random") if getattr(self, k) is not None]
+        if len(given) != 1:
+            raise ValueError(f"give exactly one of nodes, line, grid, random (got {', '.join(given) or 'none'})")
+        return self
+
+
+class Loss(Strict):
+    """Loss per transmission attempt: ``bernoulli`` (p) or ``gilbert_elliott`` bursts."""
+
+    model: Literal["none", "bernoulli", "gilbert_elliott"] = "none"
+    p: Probability = 0.0
+    p_gb: Probability = 0.01
+    p_bg: Probability = 0.3
+    loss_good: Probability = 0.0
+    loss_bad: Probability = 1.0
+
+
+class DCFOptions(Strict):
+    """802.11 DCF parameters (network/dcf.py, network/phy80211.py).
+
+    Defaults are ns-2's Mac/802_11 except ``rts_threshold``: ns-2's default 0 sends RTS/CTS
+    before every frame, ours (null) never does; set it to a size in bytes to use RTS/CTS
+    for MAC frames above it. Retry limits count transmissions (the standard's and ns-2's
+    semantics): 7 means at most 7 attempts. ``immediate_access``: a packet reaching an idle
+    station on a medium idle for DIFS goes at once (the standard); false backs off every
+    packet, as ns-2.35 does.
+    """
+
+    cw_min: Annotated[int, Field(ge=1, le=1023)] = 31
+    cw_max: Annotated[int, Field(ge=1, le=65535)] = 1023
+    short_retry_limit: Annotated[int, Field(ge=1, le=255)] = 7
+    long_retry_limit: Annotated[int, Field(ge=1, le=255)] = 4
+    rts_threshold: Annotated[int, Field(ge=0)] | None = None
+    basic_rate: PositiveFloat = 1e6
+    immediate_access: bool = True
+
+    @model_validator(mode="after")
+    def _cw_order(self) -> "DCFOptions":
+        if self.cw_max < self.cw_min:
+            raise ValueError(f"cw_max ({self.cw_max}) must be >= cw_min ({self.cw_min})")
+        return self
+
+
+class MaxWeightOptions(Strict):
+    """``weights``: what the slot schedule maximises — the links' backlogs, their congestion
+    prices ν_l (eq. 31), or ``auto``: the prices when a loop adapts its sampling (the full
+    scheme), the backlogs otherwise."""
+
+    weights: Literal["auto", "backlog", "price"] = "auto"
+    retry_limit: Annotated[int, Field(ge=0, le=255)] = 7
+
+
+class PacketNetwork(NetworkBase):
+    """The packet-level wireless network: topology, routes, queues, a MAC, loss.
+
+    ``capacity`` is the channel's data rate [bit/s]; ``tx_range`` and ``cs_range`` (the
+    interference / carrier-sense range) are in metres. ``routes`` overrides the shortest
+    path of a flow (``<loop>/sensor`` plant→controller, ``<loop>/control`` back) by its nodes.
+    """
+
+    kind: Literal["packet"]
+    mac: Literal["dcf", "maxweight"] = "dcf"
+    topology: Topology
+    tx_range: PositiveFloat = 250.0
+    cs_range: PositiveFloat = 250.0
+    queue_limit: Annotated[int, Field(ge=1)] = 50
+    loss: Loss = Loss()
+    routes: dict[str, Annotated[list[str], Field(min_length=2)]] = Field(default_factory=dict)
+    dcf: DCFOptions = DCFOptions()
+    maxweight: MaxWeightOptions = MaxWeightOptions()
+
+    @model_validator(mode="after")
+    def _ranges(self) -> "PacketNetwork":
+        if self.cs_range < self.tx_range:
+            raise ValueError(f"cs_range ({self.cs_range} m) must be >= tx_range ({self.tx_range} m)")
+        return self
+
+    @field_validator("packet_size")
+    @classmethod
+    def _fits_a_frame(cls, v: int) -> int:
+        if v > MSDU_MAX:
+            raise ValueError(f"a {v}-byte packet does not fit an 802.11 frame: expected at most {MSDU_MAX} bytes "
+                             f"(the largest MSDU), got {v}")
+        return v
+
+
+Network = Annotated[Union[IdealNetwork, FixedNetwork, PacketNetwork], Field(discriminator="kind")]
+
+
+class Trace(Strict):
+    """What goes to ``trace.mcap``: nothing, the loops' signals, or also every packet."""
+
+    level: Literal["off", "signals", "packets"] = "signals"
+
+    @field_validator("level", mode="before")
+    @classmethod
+    def _yaml_off(cls, v: Any) -> Any:
+        return "off" if v is False else v  # YAML 1.1 reads a bare `off` as false
+
+
+class Adaptation(Strict):
+    """Parameters of the cross-layer algorithm (paper Sec. V), used by adaptive loops.
+
+    Every ``update_period`` seconds each link updates its congestion price ν_l and margin
+    σ_l, each flow source its delay price μ_f, each loop its rate z_h = U_h'^{-1}(κ_h);
+    ``beta`` and ``gamma`` are the dimensionless price step sizes, scaled per link and
+    flow by their own size (:class:`cosim.adaptation.cross_layer.RelativeStep`: a price moves by at most
+    e^±beta, e^±gamma per update); links measure over the last ``window`` s. The delay
+    requirements take one step of Table I (initial step ``adjustment`` s, tolerance
+    ``epsilon`` s) once a loop's inner loop has settled: at least ``outer_period`` s after
+    the last step, its mean T_h over the last ``settle_window`` s within ±``settle_band`` of
+    the window before. ``delay_model``: the link delay φ(σ) the margins use — ``profiled``
+    (fitted online from measured delays and margins, as the paper does) or ``analytic``
+    (L/σ, the model's).
+    ``neighbour_prices``: each hop stamps into the headers the sum of the prices of its
+    conflict neighbourhood (clique prices: every link keeps the price of the channel around
+    it; the flows that jam a link, hidden terminals included, pay for it) instead of its own
+    price (``off``); ``auto`` = ``on`` (both MACs share a channel; max-weight still
+    schedules on each link's own ν_l). ``delay_statistic``: the end-to-end
+    delay d_f each destination measures and echoes for μ_f — a quantile (default 0.95: the
+    paper's "delay should not exceed one sampling time" for 95 % of the packets) or ``mean``
+    (eq. 21 literally; at DCF's knee half the samples then miss their instant).
+    ``capacity``: the link capacities of the network model (W^l, W1, W, Table I and every
+    starting value) — ``nominal`` (the paper's: the PHY rate, time-shared) or
+    ``calibrated`` to the MAC that runs (DCF: Bianchi's saturation throughput of the
+    link's contenders; max-weight: the payload of one slot). ``start``: where the prices
+    start — ``model`` (the model's price scales ν0, μ0) or ``cold`` (consistent with the
+    initial sampling periods: κ_h = U_h'(z_h(0)), μ = 0); ``start_scale`` multiplies the
+    start prices. Either way Table I starts at the model's W^l bound D^l.
+    """
+
+    update_period: PositiveFloat = 0.2
+    beta: PositiveFloat = 0.3   # a link's price moves by at most e^±β per update
+    gamma: PositiveFloat = 0.05  # μ slower than ν: the two integrators of the cascade do not cycle
+    window: Annotated[float, Field(ge=1.0)] = 1.0  # s the links' estimators average over
+    outer_period: PositiveFloat = 2.0  # at least this long between Table I steps ...
+    settle_window: PositiveFloat = 2.0  # ... and only once T_h's mean over this long
+    settle_band: PositiveFloat = 0.02   # moved less than this fraction from the window before
+    adjustment: PositiveFloat = 0.002
+    epsilon: PositiveFloat = 0.0005
+    delay_model: Literal["analytic", "profiled"] = "profiled"
+    neighbour_prices: Literal["auto", "on", "off"] = "auto"
+    delay_statistic: Union[Literal["mean"], Annotated[float, Field(gt=0, lt=1)]] = 0.95
+    capacity: Literal["nominal", "calibrated"] = "calibrated"
+    start: Literal["model", "cold"] = "model"
+    start_scale: PositiveFloat = 1.0
+
+    @field_validator("neighbour_prices", mode="before")
+    @classmethod
+    def _yaml_on_off(cls, v: Any) -> Any:
+        return {True: "on", False: "off"}.get(v, v) if isinstance(v, bool) else v  # YAML 1.1 reads on/off as booleans
+
+
+class Experiment(Strict):
+    name: Name
+    duration: PositiveFloat
+    seed: Annotated[int, Field(ge=0)] = 0
+    reference: Reference = Reference()
+    loops: Annotated[list[Loop], Field(min_length=1)]
+    network: Network
+    trace: Trace = Trace()
+    adaptation: Adaptation = Adaptation()
+
+    @model_validator(mode="after")
+    def _adaptive_needs_packet_network(self) -> "Experiment":
+        for i, loop in enumerate(self.loops):
+            if loop.sampling.policy == "adaptive" and self.network.kind != "packet":
+                raise ValueError(f"loops.{i}.sampling.policy: adaptive sampling needs the prices of network.kind: packet "
+                                 f"(got {self.network.kind!r})")
+        return self
+
+    @field_validator("loops")
+    @classmethod
+    def _unique_names(cls, loops: list[Loop]) -> list[Loop]:
+        seen: set[str] = set()
+        for loop in loops:
+            if loop.name in seen:
+                raise ValueError(f"duplicate loop name {loop.name!r}")
+            seen.add(loop.name)
+        return loops
+
+
+_NETWORK_KINDS = {"ideal", "fixed", "packet"}
+
+
+# ---------------------------------------------------------------- loop generator
+
+
+class Generate(Strict):
+    """``generate:`` — many loops placed on the packet network's topology, expanded into
+    ``loops`` before validation (so ``report.json`` and replays see plain loops).
+
+    ``count`` loops named ``<prefix>1 …``; each pair of plant and controller nodes is
+    ``hops`` hops apart on the link graph (a number, or [min, max]), so every pair is
+    routable; pairs are drawn from ``seed``, and a node hosts at most ``per_node`` endpoints.
+    ``plant``/``controller`` are endpoint templates (their ``node`` is filled in),
+    ``sampling`` and ``wave`` are every loop's; ``disturbance`` goes on every
+    ``disturbed_every``-th plant (loops k, 2k, …), with its bursts' start shifted by
+    ``stagger`` seconds per disturbed loop (modulo ``every``), so the bursts do not all coincide.
+    """
+
+    count: Annotated[int, Field(ge=1, le=10000)]
+    hops: Union[Annotated[int, Field(ge=1)], tuple[Annotated[int, Field(ge=1)], Annotated[int, Field(ge=1)]]] = 1
+    seed: Annotated[int, Field(ge=0)] = 0
+    prefix: Annotated[str, Field(max_length=50, pattern=r"^[^/\\\x00-\x1f\x7f]*$")] = "loop"
+    per_node: Annotated[int, Field(ge=1)] = 1
+    plant: Endpoint = Endpoint(fmu="robot_joint")
+    controller: Endpoint = Endpoint(fmu="pi_controller")
+    sampling: Sampling
+    wave: Wave = Wave()
+    disturbance: Disturbance | None = None
+    disturbed_every: Annotated[int, Field(ge=1)] = 1
+    stagger: NonNegativeFloat = 0.0
+
+    @field_validator("hops")
+    @classmethod
+    def _hop_range(cls, v):
+        if not isinstance(v, int) and v[0] > v[1]:
+            raise ValueError(f"[{v[0]}, {v[1]}]: min must be <= max")
+        return v
+
+    @field_validator("plant", "controller")
+    @classmethod
+    def _no_node(cls, v: Endpoint) -> Endpoint:
+        if v.node is not None:
+            raise ValueError("node is chosen by the generator; leave it out")
+        if v.disturbance is not None:
+            raise ValueError("give the disturbance as generate.disturbance")
+        return v
+
+
+class _GeneratorInput(BaseModel):
+    """What the generator reads of the file, validated first (errors name the same fields)."""
+
+    model_config = ConfigDict(extra="ignore")
+    generate: Generate
+    network: Network
+
+
+def expand_loops(raw: dict, filename: str = "<string>", root: yaml.Node | None = None, overrides=(),
+                 force: bool = False) -> None:
+    """Replace ``raw["generate"]`` by the loops it describes (in ``raw["loops"]``), in place.
+
+    The generator builds the topology: unless ``force``, one beyond :mod:`cosim.scenario.budget`'s
+    memory limit is refused first."""
+    import numpy as np
+
+    if raw.get("loops") is not None:
+        raise ConfigError(f"{filename}: generate: give either loops or generate, not both")
+    kind = raw["network"].get("kind") if isinstance(raw.get("network"), dict) else None
+    if isinstance(kind, str) and kind in _NETWORK_KINDS - {"packet"}:
+        raise ConfigError(f"{filename}: generate: places loops on a topology: needs network.kind: packet (got {kind!r})")
+    try:
+        given = _GeneratorInput.model_validate(raw)
+    except ValidationError as e:
+        raise ConfigError(_describe(e, filename, root, raw, overrides, model=_GeneratorInput)) from None
+    gen, net = given.generate, given.network
+    from network.topology import Topology, TopologyError
+
+    from cosim.scenario import budget
+
+    if not force:
+        budget.check_topology(net, filename, root, overrides)
+
+    from cosim.scenario.network_checks import positions
+
+    try:
+        topology = Topology(positions(net), net.tx_range, net.cs_range)
+    except TopologyError as e:
+        raise ConfigError(f"{filename}: network.topology: {e}") from None
+    lo, hi = (gen.hops, gen.hops) if isinstance(gen.hops, int) else gen.hops
+    pairs = _place(topology, gen.count, lo, hi, gen.per_node, np.random.default_rng(gen.seed))
+    if pairs is None:
+        raise ConfigError(f"{filename}: generate.hops: cannot place {gen.count} loops with plant and controller "
+                          f"{lo if lo == hi else f'{lo}-{hi}'} hop(s) apart on the {len(topology.nodes)} nodes of "
+                          f"network.topology at most {gen.per_node} endpoint(s) per node")
+    template = {key: getattr(gen, key).model_dump(mode="json", exclude_unset=True)
+                for key in ("plant", "controller", "sampling", "wave")}
+    loops = []
+    for i, (p, c) in enumerate(pairs):
+        loop = {"name": f"{gen.prefix}{i + 1}", "plant": {**template["plant"], "node": p},
+                "controller": {**template["controller"], "node": c}, "sampling": dict(template["sampling"])}
+        if template["wave"]:
+            loop["wave"] = dict(template["wave"])
+        d = gen.disturbance
+        if d is not None and (i + 1) % gen.disturbed_every == 0:
+            dist = d.model_dump(mode="json", exclude_unset=True)
+            if gen.stagger and d.bursts is not None:
+                shift = gen.stagger * ((i + 1) // gen.disturbed_every - 1)
+                dist["bursts"] = {**dist["bursts"], "start": round((d.bursts.start + shift) % d.bursts.every, 9)}
+            loop["plant"]["disturbance"] = dist
+        loops.append(loop)
+    del raw["generate"]
+    raw["loops"] = loops
+
+
+def _place(topology, count: int, lo: int, hi: int, per_node: int, rng) -> list[tuple[str, str]] | None:
+    """``count`` (plant, controller) pairs lo…hi hops apart, each node in at most ``per_node``.
+
+    Randomised greedy, most constrained first: the node with the fewest free partners is
+    paired next, with a random partner among those with the fewest partners themselves
+    (a perfect pairing of a grid is then found at once); up to 50 tries from ``rng``.
+    """
+    import networkx as nx
+
+    nodes = topology.nodes
+    index = topology.index
+    hop = dict(nx.all_pairs_shortest_path_length(topology.graph, cutoff=hi))
+    partners = {n: [m for m, d in hop[n].items() if lo <= d <= hi] for n in nodes}
+    for _ in range(50):
+        free = {n: per_node for n in nodes if partners[n]}
+        order = {n: r for n, r in zip(nodes, rng.permutation(len(nodes)))}
+        pairs = []
+        while len(pairs) < count:
+            open_ = [n for n in free if free[n] and any(free.get(m) and m != n for m in partners[n])]
+            if not open_:
+                break
+            degree = {n: sum(1 for m in partners[n] if free.get(m) and m != n) for n in open_}
+            a = min(open_, key=lambda n: (degree[n], order[n]))
+            b = min((m for m in partners[a] if free.get(m) and m != a), key=lambda m: (degree.get(m, 0), order[m]))
+            a, b = (a, b) if rng.random() < 0.5 else (b, a)  # which end is the plant
+            pairs.append((a, b))
+            free[a] -= 1
+            free[b] -= 1
+        if len(pairs) == count:
+            # loops in node order of their plant: neighbouring loops get neighbouring names
+            return sorted(pairs, key=lambda p: (index[p[0]], index[p[1]]))
+    return None
+
+
+# ---------------------------------------------------------------- loading
+
+
+def load_experiment(path: str | Path, overrides: list[str] = (), force: bool = False) -> tuple[Experiment, dict]:
+    """Load, override and validate an experiment file; return the model and the raw dict.
+
+    ``overrides`` are ``PATH=VALUE`` strings: PATH is dotted (``loops.0.sampling.period``),
+    VALUE is parsed as a YAML scalar or flow collection. ``force`` skips the resource
+    budget (:mod:`cosim.scenario.budget`).
+    """
+    path = Path(path)
+    try:
+        size = path.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise ConfigError(f"{path}: {size / 1e6:.0f} MB: an experiment file is at most {MAX_FILE_BYTES // 10**6} MB "
+                              f"(use generate: for many loops)")
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such experiment file") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise ConfigError(f"{path}: cannot read: {e}".splitlines()[0]) from None
+    return parse_experiment(text, str(path), overrides, force=force)
+
+
+MAX_FILE_BYTES = 16 * 10**6   # bytes of YAML text
+MAX_DEPTH = 64                # nesting of mappings and sequences
+MAX_NODES = 10**6             # YAML nodes, aliases expanded (a "billion laughs" file stops here)
+
+
+def read_yaml(text: str, filename: str = "<string>") -> tuple[yaml.Node | None, Any]:
+    """Safe YAML: (the node tree, for line numbers; the plain data). Any problem — syntax,
+    a tag that would construct an object, a duplicate key, nesting or alias expansion past
+    the limits — is one ConfigError line."""
+    if len(text) > MAX_FILE_BYTES:
+        raise ConfigError(f"{filename}: {len(text) / 1e6:.0f} MB of YAML: at most {MAX_FILE_BYTES // 10**6} MB")
+    loader = None
+    try:
+        loader = yaml.SafeLoader(text)  # reads (and checks the characters of) the text at once
+        root = loader.get_single_node()
+        if root is not None:
+            _check_tree(root, filename)
+        raw = loader.construct_document(root) if root is not None else None
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None) or getattr(e, "context_mark", None)
+        where = f":{mark.line + 1}" if mark is not None else ""
+        problem = getattr(e, "problem", None) or str(e).splitlines()[0]
+        context = getattr(e, "context", None) or ""
+        if context.startswith("expected"):  # e.g. "expected a single document in the stream, but found another document"
+            problem = f"{context}, {problem}"
+        if isinstance(e, yaml.constructor.ConstructorError) and "could not determine a constructor" in problem:
+            problem = f"{problem.split('for the tag')[-1].strip()} tag: only plain YAML data is accepted"
+        raise ConfigError(f"{filename}{where}: invalid YAML: {' '.join(problem.split())}") from None
+    except RecursionError:
+        raise ConfigError(f"{filename}: invalid YAML: nested too deeply") from None
+    except ValueError as e:  # e.g. an integer of more than 4300 digits
+        raise ConfigError(f"{filename}: invalid YAML: {str(e).splitlines()[0]}") from None
+    finally:
+        if loader is not None:
+            loader.dispose()
+    return root, raw
+
+
+def _check_tree(root: yaml.Node, filename: str) -> None:
+    """Duplicate keys, nesting depth, recursive aliases and the size with aliases expanded."""
+    sizes: dict[int, int] = {}
+    active: set[int] = set()
+
+    def size(node: yaml.Node, depth: int) -> int:
+        key = id(node)
+        if key in sizes:
+            return sizes[key]
+        line = node.start_mark.line + 1
+        if key in active:
+            raise ConfigError(f"{filename}:{line}: invalid YAML: an alias refers to a node that contains it")
+        if depth > MAX_DEPTH:
+            raise ConfigError(f"{filename}:{line}: invalid YAML: nested deeper than {MAX_DEPTH} levels")
+        total = 1
+        if isinstance(node, (yaml.MappingNode, yaml.SequenceNode)):
+            active.add(key)
+            if isinstance(node, yaml.MappingNode):
+                seen: dict[tuple, int] = {}
+                for k, _ in node.value:
+                    if isinstance(k, yaml.ScalarNode) and k.tag != "tag:yaml.org,2002:merge":
+                        if (k.tag, k.value) in seen:
+                            raise ConfigError(f"{filename}:{k.start_mark.line + 1}: invalid YAML: duplicate key "
+                                              f"{_short(k.value)} (first at line {seen[k.tag, k.value]})")
+                        seen[k.tag, k.value] = k.start_mark.line + 1
+                children = [c for pair in node.value for c in pair]
+            else:
+                children = node.value
+            for child in children:
+                total += size(child, depth + 1)
+                if total > MAX_NODES:
+                    raise ConfigError(f"{filename}:{line}: invalid YAML: more than {MAX_NODES:.0e} values with aliases "
+                                      f"expanded")
+            active.discard(key)
+        sizes[key] = total
+        return total
+
+    size(root, 0)
+
+
+def parse_experiment(text: str, filename: str = "<string>", overrides: list[str] = (),
+                     force: bool = False) -> tuple[Experiment, dict]:
+    """Validate an experiment given as YAML text (see :func:`load_experiment`).
+
+    Beyond the schema: every node a loop or a route names exists, and the resources the
+    run needs are within :mod:`cosim.scenario.budget`'s limits (unless ``force``). What needs the
+    geometry — isolated nodes, connectivity — is :func:`check_network`.
+    """
+    root, raw = read_yaml(text, filename)
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{filename}: expected a mapping of experiment fields at the top level")
+    if "generate" in raw:  # overrides of the generated loops apply after the expansion
+        for item in overrides:
+            if not item.startswith("loops."):
+                apply_override(raw, item, filename)
+        expand_loops(raw, filename, root, overrides, force=force)
+        overrides_left = [item for item in overrides if item.startswith("loops.")]
+    else:
+        overrides_left = overrides
+    for item in overrides_left:
+        apply_override(raw, item, filename)
+    try:
+        experiment = Experiment.model_validate(raw)
+    except ValidationError as e:
+        raise ConfigError(_describe(e, filename, root, raw, overrides)) from None
+    except RecursionError:
+        raise ConfigError(f"{filename}: a value is nested too deeply") from None
+    from cosim.scenario import budget
+    from cosim.scenario.network_checks import name_problem
+
+    problem = name_problem(experiment)
+    if problem is not None:
+        raise ConfigError(locate(filename, root, *problem, overrides=overrides))
+    if not force:
+        budget.check(experiment, filename, root, overrides)
+    return experiment, raw
+
+
+def check_network(experiment: Experiment, filename: str = "<string>", text: str | None = None, overrides=()) -> None:
+    """The checks that need the topology built: nodes out of range of everyone, loops whose
+    plant and controller are not connected, explicit routes over missing links. A
+    ConfigError line with file:line (``text`` is the file's YAML, for the lines)."""
+    from cosim.scenario.network_checks import network_problem
+
+    problem = network_problem(experiment)
+    if problem is not None:
+        root = None
+        if text is not None:
+            try:
+                root = read_yaml(text, filename)[0]
+            except ConfigError:
+                pass
+        raise ConfigError(locate(filename, root, *problem, overrides=overrides))
+
+
+def apply_override(raw: dict, item: str, filename: str = "<string>") -> None:
+    """Set one dotted ``PATH=VALUE`` in the raw experiment dict, creating mappings as needed."""
+    path, sep, text = item.partition("=")
+    if not sep or not path:
+        raise ConfigError(f"--set {item!r}: expected PATH=VALUE, e.g. loops.0.sampling.period=0.01")
+    try:
+        value = read_yaml(text, "--set")[1] if text.strip() else ""
+    except ConfigError:
+        value = text
+    keys = path.split(".")
+    node: Any = raw
+    for i, key in enumerate(keys):
+        last = i == len(keys) - 1
+        where = ".".join(keys[: i + 1])
+        if isinstance(node, list):
+            if not (key.isascii() and key.isdigit()) or int(key) >= len(node):
+                raise ConfigError(f"--set {path}: {where!r} is not an index of a list of {len(node)}")
+            key = int(key)
+        elif isinstance(node, dict):
+            if not last and key not in node:
+                node[key] = {}
+        else:
+            raise ConfigError(f"--set {path}: {'.'.join(keys[:i])!r} is not a mapping or list")
+        if last:
+            node[key] = value
+        else:
+            node = node[key]
+
+
+_EXPECTED = {
+    "greater_than": "expected a number > {gt}",
+    "greater_than_equal": "expected a number >= {ge}",
+    "less_than": "expected a number < {lt}",
+    "less_than_equal": "expected a number <= {le}",
+    "float_parsing": "expected a number",
+    "float_type": "expected a number",
+    "finite_number": "expected a finite number",
+    "int_parsing": "expected an integer",
+    "int_type": "expected an integer",
+    "int_from_float": "expected an integer",
+    "bool_parsing": "expected true or false",
+    "bool_type": "expected true or false",
+    "string_type": "expected a string",
+    "dict_type": "expected a mapping",
+    "model_type": "expected a mapping",
+    "list_type": "expected a list",
+    "literal_error": "expected {expected}",
+    "too_short": "expected at least {min_length} item(s)",
+    "too_long": "expected at most {max_length} item(s)",
+    "string_too_short": "expected a non-empty string",
+    "string_too_long": "expected at most {max_length} characters",
+    "string_pattern_mismatch": "expected a name without '/', backslashes or control characters",
+    "tuple_type": "expected a list",
+    "list_type": "expected a list",
+    "float_from_int": "expected a number",
+}
+
+
+def _describe(error: ValidationError, filename: str, root: yaml.Node | None, raw: dict, overrides=(), model=None) -> str:
+    """The first validation error as one line: file:line: field: what was expected.
+
+    Unknown keys are reported before the missing fields they were probably meant to be.
+    """
+    errors = sorted(error.errors(), key=lambda e: e["type"] != "extra_forbidden")
+    err = errors[0]
+    loc = [p for i, p in enumerate(err["loc"]) if not _is_union_tag(err["loc"], i)]
+    kind, msg = err["type"], err["msg"]
+    field = ".".join(str(p) for p in loc) or "(top level)"
+    if kind == "extra_forbidden":
+        parent, key = loc[:-1], str(loc[-1])
+        known = _known_fields(parent, raw, model or Experiment)
+        hint = difflib.get_close_matches(key, known, n=1)
+        shown = sorted(known)
+        listed = ", ".join(shown[:12]) + (f", ... ({len(shown)} keys)" if len(shown) > 12 else "")
+        expected = f"did you mean {hint[0]!r}?" if hint else (f"expected one of: {listed}" if shown else "no keys are allowed here")
+        text = f"unknown key {key!r} ({expected})"
+        field = ".".join(str(p) for p in parent) or "(top level)"
+    elif kind == "missing":
+        text = "missing required field"
+    elif kind == "union_tag_invalid" or (loc[:1] == ["network"] and kind == "union_tag_not_found"):
+        text = f"expected kind one of {sorted(_NETWORK_KINDS)}, got {err.get('input', {}).get('kind') if isinstance(err.get('input'), dict) else err.get('input')!r}"
+        field = "network.kind"
+    elif kind in _EXPECTED:
+        text = _EXPECTED[kind].format(**err.get("ctx", {})) + f", got {_short(err.get('input'))}"
+    else:
+        msg = msg.removeprefix("Value error, ")
+        text = f"{msg}, got {_short(err.get('input'))}" if "input" in err and kind != "value_error" else msg
+        inner = re.match(r"^([A-Za-z_][\w]*(?:\.\w+)+): (.+)$", text) if kind == "value_error" else None
+        if inner:  # a model-level check naming the field it is about: locate that field
+            loc = loc + [int(p) if p.isdigit() else p for p in inner.group(1).split(".")]
+            field, text = ".".join(str(p) for p in loc), inner.group(2)
+    dotted = ".".join(str(p) for p in loc)
+    for item in overrides:
+        path = item.partition("=")[0]
+        if dotted == path or dotted.startswith(path + ".") or path.startswith(dotted + "."):
+            return f"--set {item}: {field}: {text}"
+    line = yaml_line(root, loc)
+    where = f"{filename}:{line}" if line else filename
+    return f"{where}: {field}: {text}"
+
+
+def _is_union_tag(loc: tuple, i: int) -> bool:
+    return i > 0 and loc[i - 1] == "network" and loc[i] in _NETWORK_KINDS
+
+
+def _known_fields(parent: list, raw: dict, model: Any = None) -> list[str]:
+    model = model or Experiment
+    node: Any = raw
+    for key in parent:
+        if isinstance(node, (list, dict)):
+            try:
+                node = node[key]
+            except (KeyError, IndexError, TypeError):
+                node = None
+        if isinstance(key, int):
+            continue
+        annotation = model.model_fields[key].annotation if key in getattr(model, "model_fields", {}) else None
+        model = _model_of(annotation, node)
+    return list(getattr(model, "model_fields", {}))
+
+
+def _model_of(annotation: Any, node: Any) -> Any:
+    """The pydantic model behind a field annotation (through list[], Optional, unions)."""
+    import typing
+
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation
+    args = [a for a in typing.get_args(annotation) if a is not type(None)]
+    models = []
+    for a in args:
+        m = _model_of(a, node)
+        if m is not None:
+            models.append(m)
+    if len(models) > 1 and isinstance(node, dict):  # a discriminated union: pick by kind
+        for m in models:
+            kind = m.model_fields.get("kind")
+            if kind is not None and node.get("kind") in typing.get_args(kind.annotation):
+                return m
+    return models[0] if models else None
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+

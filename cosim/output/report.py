@@ -165,7 +165,8 @@ def write_report(report: dict[str, Any], records: list[LoopRecord], out: Path, p
     (out / "report.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
     (out / "report.md").write_text(report_markdown(report), encoding="utf-8")
     if plots and any(rec.t for rec in records):
-        write_plots(records, out, period=report.get("metrics_from"), burst=burst, end=report.get("simulated"))
+        write_plots(records, out, period=report.get("metrics_from"), burst=burst, end=report.get("simulated"),
+                    adaptation=report.get("adaptation"))
 
 
 def plot_windows(end: float, period: float, burst: tuple[float, float] | None) -> list[tuple[str, float, float]]:
@@ -183,7 +184,7 @@ def plot_windows(end: float, period: float, burst: tuple[float, float] | None) -
 
 
 def write_plots(records: list[LoopRecord], out: Path, max_points: int = 20000, period: float | None = None,
-                burst: tuple[float, float] | None = None, end: float | None = None) -> None:
+                burst: tuple[float, float] | None = None, end: float | None = None, adaptation: dict | None = None) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -241,8 +242,16 @@ def write_plots(records: list[LoopRecord], out: Path, max_points: int = 20000, p
         ("sampling_time.png", "Sampling time", "T [s]", lambda s: s[3]),
     ):
         fig, ax = plt.subplots(figsize=(9, 3.2))
-        for rec, s in zip(records, series):
-            ax.plot(s[0], pick(s), lw=0.8, label=rec.name, drawstyle="steps-post" if fname.startswith("sampling") else "default")
+        for k, (rec, s) in enumerate(zip(records, series)):
+            line, = ax.plot(s[0], pick(s), lw=0.8, label=rec.name, drawstyle="steps-post" if fname.startswith("sampling") else "default")
+            lp = (adaptation or {}).get("loops", {}).get(rec.name)
+            if fname.startswith("sampling") and lp is not None:  # where the adaptation aims: D_h, and the model's optimum
+                if lp.get("delay_requirement") is not None:
+                    ax.axhline(lp["delay_requirement"], color=line.get_color(), ls="--", lw=0.7,
+                               label="final delay requirement D_h" if k == 0 else None)
+                optimum = (((adaptation.get("model") or {}).get("W") or {}).get("T") or {}).get(rec.name)
+                if optimum is not None:
+                    ax.axhline(optimum, color=line.get_color(), ls=":", lw=0.9, label="model's optimum of W" if k == 0 else None)
         ax.set_xlabel("time [s]")
         ax.set_ylabel(ylabel)
         ax.set_title(title)

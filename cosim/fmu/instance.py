@@ -124,31 +124,8 @@ class FMUModel:
                 locale.setlocale(locale.LC_CTYPE, ctype)
 
     def _init_co_simulation(self, md, path, where, start_vars, in_vars, out_vars) -> None:
-        identifier = md.coSimulation.modelIdentifier
-        try:
-            if md.fmiVersion.startswith("2"):
-                self._slave = FMU2Slave(guid=md.guid, unzipDirectory=self._tmpdir, modelIdentifier=identifier, instanceName=self.label)
-                self._instantiate2()
-                self._slave.setupExperiment(tolerance=self._tolerance, startTime=0.0)
-            else:
-                self._slave = FMU3Slave(guid=md.guid, unzipDirectory=self._tmpdir, modelIdentifier=identifier, instanceName=self.label)
-                self._slave.instantiate(logMessage=self._log_fmi3)
-        except Exception as e:
-            self._cleanup()
-            raise FMUError(f"{where}: cannot load {path.name}: {_first_line(e)}{self._last_log()}") from None
-        self._loaded = True
-        try:
-            self._apply_start_values(start_vars)
-            self._enter_initialization(md)
-            self._slave.exitInitializationMode()
-        except FMUError as e:
-            self.close()
-            raise FMUError(f"{where}: {path.name}: {str(e).removeprefix(self.label + ': ')}") from None
-        except Exception as e:
-            message = f"{where}: {path.name} failed to initialise: {_first_line(e)}{self._last_log()}"  # before close() logs more
-            self.close()
-            raise FMUError(message) from None
-
+        self._load(md, path, where, FMU2Slave, FMU3Slave, md.coSimulation.modelIdentifier)
+        self._initialise(md, path, where, start_vars)
         self._arrays(in_vars, out_vars)
         dll, c = self._slave.dll, self._slave.component
         self._c = c
@@ -167,6 +144,39 @@ class FMUModel:
         self._check(self._get(c, self._out_vr, self._out_nvr, self._out_buf, *self._n_values(self._out_nval)), "get outputs", 0.0)
         self._gather_outputs()
         self._raw_step = self._bind_step()
+
+    def _load(self, md, path, where, fmi2_class, fmi3_class, identifier: str) -> None:
+        """Load the binary and instantiate (FMI 2 with the experiment set up); FMUError naming
+        the file if that fails (the extraction folder removed)."""
+        try:
+            if md.fmiVersion.startswith("2"):
+                self._slave = fmi2_class(guid=md.guid, unzipDirectory=self._tmpdir, modelIdentifier=identifier, instanceName=self.label)
+                self._instantiate2()
+                self._slave.setupExperiment(tolerance=self._tolerance, startTime=0.0)
+            else:
+                self._slave = fmi3_class(guid=md.guid, unzipDirectory=self._tmpdir, modelIdentifier=identifier, instanceName=self.label)
+                self._slave.instantiate(logMessage=self._log_fmi3)
+        except Exception as e:
+            self._cleanup()
+            raise FMUError(f"{where}: cannot load {path.name}: {_first_line(e)}{self._last_log()}") from None
+        self._loaded = True
+
+    def _initialise(self, md, path, where, start_vars, then=None) -> None:
+        """Start values, initialization mode and out of it (then ``then()``); FMUError naming
+        the file and the FMU's last log line if any call fails (the instance closed)."""
+        try:
+            self._apply_start_values(start_vars)
+            self._enter_initialization(md)
+            self._slave.exitInitializationMode()
+            if then is not None:
+                then()
+        except FMUError as e:
+            self.close()
+            raise FMUError(f"{where}: {path.name}: {str(e).removeprefix(self.label + ': ')}") from None
+        except Exception as e:
+            message = f"{where}: {path.name} failed to initialise: {_first_line(e)}{self._last_log()}"  # before close() logs more
+            self.close()
+            raise FMUError(message) from None
 
     def _enter_initialization(self, md) -> None:
         """Initialization mode as the standard sets it up: start time 0, the exporter's
@@ -244,34 +254,15 @@ class FMUModel:
         from fmpy.fmi2 import FMU2Model
         from fmpy.fmi3 import FMU3Model
 
-        identifier = md.modelExchange.modelIdentifier
         fmi2 = md.fmiVersion.startswith("2")
-        try:
-            if fmi2:
-                self._slave = FMU2Model(guid=md.guid, unzipDirectory=self._tmpdir, modelIdentifier=identifier, instanceName=self.label)
-                self._instantiate2()
-                self._slave.setupExperiment(tolerance=self._tolerance, startTime=0.0)
-            else:
-                self._slave = FMU3Model(guid=md.guid, unzipDirectory=self._tmpdir, modelIdentifier=identifier, instanceName=self.label)
-                self._slave.instantiate(logMessage=self._log_fmi3)
-        except Exception as e:
-            self._cleanup()
-            raise FMUError(f"{where}: cannot load {path.name}: {_first_line(e)}{self._last_log()}") from None
-        self._loaded = True
+        self._load(md, path, where, FMU2Model, FMU3Model, md.modelExchange.modelIdentifier)
         fmu = self._slave
-        try:
-            self._apply_start_values(start_vars)
-            self._enter_initialization(md)
-            fmu.exitInitializationMode()
+
+        def continuous_time() -> None:
             self._event_iteration(0.0)
             fmu.enterContinuousTimeMode()
-        except FMUError as e:
-            self.close()
-            raise FMUError(f"{where}: {path.name}: {str(e).removeprefix(self.label + ': ')}") from None
-        except Exception as e:
-            message = f"{where}: {path.name} failed to initialise: {_first_line(e)}{self._last_log()}"  # before close() logs more
-            self.close()
-            raise FMUError(message) from None
+
+        self._initialise(md, path, where, start_vars, continuous_time)
         self._arrays(in_vars, out_vars)
         self._set = fmu.setReal if fmi2 else fmu.setFloat64
         self._get = fmu.getReal if fmi2 else fmu.getFloat64

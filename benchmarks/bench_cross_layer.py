@@ -39,7 +39,7 @@ def starts(n_loops: int) -> dict[str, list[str]]:
 def run(path: Path, overrides: list[str], duration: float) -> list[dict]:
     """One run without writing anything: per loop what the module docstring lists."""
     from cosim.adaptation import cross_layer
-    from cosim.scenario.experiment import load_experiment
+    from cosim.scenario.loading import load_experiment
     from cosim.run import build, load_models, simulate
 
     exp, _ = load_experiment(path, overrides + [f"duration={duration}", "trace.level=off"])
@@ -75,7 +75,7 @@ def knees() -> dict[str, float]:
 
 def model_optima() -> list[str]:
     from cosim.adaptation.delay_tuning import model_summary
-    from cosim.scenario.experiment import load_experiment
+    from cosim.scenario.loading import load_experiment
     from cosim.adaptation.optimization import network_model
     from cosim.analysis.utilities import utilities
 

@@ -16,7 +16,7 @@ import statistics
 import time
 from pathlib import Path
 
-from cosim.scenario.experiment import load_experiment
+from cosim.scenario.loading import load_experiment
 from cosim.federates.packet_network import build_network
 from network.traffic import periodic
 

@@ -18,7 +18,7 @@ import time
 from contextlib import ExitStack
 from pathlib import Path
 
-from cosim.scenario.experiment import parse_experiment
+from cosim.scenario.loading import parse_experiment
 from cosim.run import build, load_models, simulate
 from cosim.output.trace import LOOP_FORMAT, LOOP_SCHEMA, TraceWriter
 

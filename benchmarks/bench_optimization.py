@@ -25,7 +25,7 @@ import numpy as np
 
 from cosim.adaptation.delay_tuning import adjust_delay_requirements
 from cosim.adaptation.double_price import DoublePrice, iterate
-from cosim.scenario.experiment import load_experiment
+from cosim.scenario.loading import load_experiment
 from cosim.adaptation.optimization import build_model, network_model, solve_W, solve_W1, solve_Wl
 from network.topology import Topology, grid, random_positions
 

@@ -30,7 +30,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from cosim.scenario.experiment import load_experiment, parse_experiment  # noqa: E402
+from cosim.scenario.loading import load_experiment, parse_experiment  # noqa: E402
 from cosim.run import build, load_models, run_experiment, simulate  # noqa: E402
 from cosim.output.trace import TraceWriter  # noqa: E402
 

@@ -42,7 +42,7 @@ def _job(args):
         PLANTS[name] = (*MORE[name], {}, None)
 
     from cosim.analysis.closed_loop import margins, tracking_error
-    from cosim.scenario.experiment import load_experiment
+    from cosim.scenario.loading import load_experiment
     from cosim.fmu.linearize import linearize
     from cosim.run import run_experiment
 

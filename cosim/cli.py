@@ -16,7 +16,7 @@ from cosim.errors import ConfigError, CosimError
 
 
 def _run(args: argparse.Namespace) -> int:
-    from cosim.scenario.experiment import check_network, load_experiment
+    from cosim.scenario.loading import check_network, load_experiment
     from cosim.run import run_experiment
 
     overrides = list(args.set or [])
@@ -72,7 +72,7 @@ def _run(args: argparse.Namespace) -> int:
 def _network(args: argparse.Namespace) -> int:
     import json
 
-    from cosim.scenario.experiment import check_network, load_experiment
+    from cosim.scenario.loading import check_network, load_experiment
     from cosim.federates.packet_network import network_study
 
     overrides = list(args.set or [])
@@ -101,7 +101,7 @@ def _network(args: argparse.Namespace) -> int:
 def _utility(args: argparse.Namespace) -> int:
     import json
 
-    from cosim.scenario.experiment import load_experiment
+    from cosim.scenario.loading import load_experiment
     from cosim.control.utility import concavity
     from cosim.analysis.utilities import plot_utility, utilities, utility_table
 

@@ -13,7 +13,7 @@ seeds: [1, 2, 3]                   # optional: crossed with the rest
 plot: {x: loops.0.sampling.period, y: tracking_error}
 ```
 
-Every variant is validated by :func:`cosim.scenario.experiment.load_experiment` before anything
+Every variant is validated by :func:`cosim.scenario.loading.load_experiment` before anything
 runs. Each runs :func:`cosim.run.run_experiment` into ``OUT/vNNN-<overrides>/`` and leaves
 ``variant.json`` (its overrides, the resolved experiment, status, error, wall time) beside
 the run's files; a variant whose directory holds a completed run of the same resolved
@@ -177,7 +177,7 @@ def _describe(error: ValidationError, filename: str, root: yaml.Node | None) -> 
 def load_sweep(path: str | Path, force: bool = False) -> Sweep:
     """Read and check a sweep file and every variant's experiment; raises ConfigError.
     ``force``: skip the resource budget (:mod:`cosim.scenario.budget`), as ``cosim run --force``."""
-    from cosim.scenario.experiment import load_experiment
+    from cosim.scenario.loading import load_experiment
 
     path = Path(path)
     try:
@@ -320,7 +320,7 @@ def run_variant(task: dict[str, Any]) -> dict[str, Any]:
     Top level and on plain dicts so that a process pool and Dask can pickle it. Never
     raises for a failed run: its status and one-line error are in the returned record.
     """
-    from cosim.scenario.experiment import load_experiment
+    from cosim.scenario.loading import load_experiment
     from cosim.run import run_experiment
 
     global _running

@@ -5,7 +5,7 @@ the sampling instants, packet transmissions (per hop), nodes and links, and from
 wall time, the peak memory and the trace size of a run. :func:`check` refuses an
 experiment beyond :data:`MAX_WALL`, :data:`MAX_MEMORY` or :data:`MAX_TRACE` with one
 :class:`~cosim.errors.ConfigError` line giving the estimate (``cosim run --force`` runs it
-anyway). The loader calls it (:func:`cosim.scenario.experiment.parse_experiment`), so ``cosim run``,
+anyway). The loader calls it (:func:`cosim.scenario.loading.parse_experiment`), so ``cosim run``,
 ``cosim network`` and every sweep variant are checked before anything is loaded or written.
 
 The costs are the project's measured ones (README "Performance" and "Scale", 2-core

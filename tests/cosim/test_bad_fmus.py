@@ -16,7 +16,7 @@ import cosim.fmu.instance
 import cosim.run
 from cosim.cli import main
 from cosim.errors import FMUError
-from cosim.scenario.experiment import parse_experiment
+from cosim.scenario.loading import parse_experiment
 from cosim.fmu.instance import FMUModel
 from cosim.run import run_experiment
 from fmus import build_fmu, lti_start_values

@@ -22,7 +22,7 @@ from hypothesis import strategies as st
 
 from cosim.cli import main
 from cosim.errors import ConfigError
-from cosim.scenario.experiment import parse_experiment
+from cosim.scenario.loading import parse_experiment
 
 ROOT = Path(__file__).resolve().parents[2]
 CORPUS = ROOT / "tests" / "bad_experiments"

@@ -12,7 +12,7 @@ import pytest
 from cosim.scenario import budget
 from cosim.cli import main
 from cosim.errors import ConfigError
-from cosim.scenario.experiment import load_experiment, parse_experiment
+from cosim.scenario.loading import load_experiment, parse_experiment
 
 ROOT = Path(__file__).resolve().parents[2]
 IDEAL = (ROOT / "experiments" / "one_loop_ideal.yaml").read_text()

@@ -9,7 +9,7 @@ import pytest
 
 from cosim.output.compare import paper_report
 from cosim.errors import CosimError
-from cosim.scenario.experiment import load_experiment
+from cosim.scenario.loading import load_experiment
 from cosim.run import run_experiment
 
 from .test_run import cli

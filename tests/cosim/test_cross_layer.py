@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from cosim.adaptation.cross_layer import RelativeStep, settle_time
-from cosim.scenario.experiment import load_experiment
+from cosim.scenario.loading import load_experiment
 from cosim.run import build, load_models, simulate
 from network.analysis import bianchi
 from network.phy80211 import Timing

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from cosim.scenario.experiment import load_experiment, parse_experiment
+from cosim.scenario.loading import load_experiment, parse_experiment
 from cosim.run import run_experiment
 from cosim.sweep import run_sweep
 

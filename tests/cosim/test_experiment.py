@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 
 from cosim.errors import ConfigError
-from cosim.scenario.experiment import load_experiment, parse_experiment
+from cosim.scenario.loading import load_experiment, parse_experiment
 
 ROOT = Path(__file__).resolve().parents[2]
 SINGLE_HOP = (ROOT / "experiments" / "single_hop_fixed.yaml").read_text()

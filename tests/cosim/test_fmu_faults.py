@@ -20,7 +20,7 @@ from mcap.records import Channel, Message
 from mcap.stream_reader import StreamReader
 
 from cosim.errors import ConfigError, SimulationError
-from cosim.scenario.experiment import parse_experiment
+from cosim.scenario.loading import parse_experiment
 from cosim.fmu.isolated import IsolatedFMU
 from cosim.run import run_experiment
 from fmus import build_fmu, lti_start_values

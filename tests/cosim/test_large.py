@@ -8,7 +8,7 @@ import networkx as nx
 import pytest
 
 from cosim.errors import ConfigError
-from cosim.scenario.experiment import load_experiment, parse_experiment
+from cosim.scenario.loading import load_experiment, parse_experiment
 from cosim.scenario.network_checks import build_topology
 from cosim.run import run_experiment
 

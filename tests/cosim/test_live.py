@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from cosim.errors import ConfigError
-from cosim.scenario.experiment import load_experiment
+from cosim.scenario.loading import load_experiment
 from cosim.run import run_experiment
 
 foxglove = pytest.importorskip("foxglove")

@@ -11,7 +11,7 @@ from contextlib import ExitStack
 import numpy as np
 import pytest
 
-from cosim.scenario.experiment import parse_experiment
+from cosim.scenario.loading import parse_experiment
 from cosim.federates.loop import PlantNode
 from cosim.run import build, load_models, simulate
 

@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 
 from cosim.adaptation.delay_tuning import adjust_delay_requirements, model_summary, solve_W_both
-from cosim.scenario.experiment import load_experiment
+from cosim.scenario.loading import load_experiment
 from cosim.adaptation.optimization import build_model, network_model, solve_W, solve_W1, solve_Wl
 from cosim.scenario.network_checks import build_topology, loop_nodes
 

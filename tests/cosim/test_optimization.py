@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from cosim.adaptation.delay_tuning import adjust_delay_requirements, delay_lower_bound, solve_W_both
-from cosim.scenario.experiment import load_experiment
+from cosim.scenario.loading import load_experiment
 from cosim.adaptation.optimization import ProfiledDelay, QueueDelay, network_model, solve_W, solve_W1, solve_Wl
 
 ROOT = Path(__file__).resolve().parents[2]

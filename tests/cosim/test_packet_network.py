@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 from cosim.errors import ConfigError
-from cosim.scenario.experiment import load_experiment, parse_experiment
+from cosim.scenario.loading import load_experiment, parse_experiment
 from cosim.federates.packet_network import network_study
 from cosim.run import run_experiment
 

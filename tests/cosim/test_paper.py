@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.scenario.experiment import load_experiment
+from cosim.scenario.loading import load_experiment
 from cosim.run import run_experiment
 
 PAPER = Path(__file__).resolve().parents[2] / "experiments" / "paper"

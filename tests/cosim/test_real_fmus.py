@@ -19,7 +19,7 @@ import pytest
 
 from cosim.cli import main
 from cosim.analysis.closed_loop import margins, tracking_error
-from cosim.scenario.experiment import load_experiment
+from cosim.scenario.loading import load_experiment
 from cosim.fmu.linearize import linearize, max_relative_error
 from cosim.run import run_experiment
 

@@ -11,7 +11,7 @@ import jsonschema
 import pytest
 from mcap.reader import make_reader
 
-from cosim.scenario.experiment import load_experiment, parse_experiment
+from cosim.scenario.loading import load_experiment, parse_experiment
 from cosim.output.replay import replay
 from cosim.run import run_experiment
 from cosim.output.trace import JsonDecoderFactory, TraceWriter

@@ -12,7 +12,7 @@ import pytest
 import scipy.signal
 from mcap.reader import make_reader
 
-from cosim.scenario.experiment import parse_experiment
+from cosim.scenario.loading import parse_experiment
 from cosim.run import run_experiment
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from cosim.scenario.experiment import parse_experiment
+from cosim.scenario.loading import parse_experiment
 from cosim.federates.packet_network import network_study
 from cosim.federates.sampling import FixedSampling, SamplingClock, loop_phase
 

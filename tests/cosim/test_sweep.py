@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from cosim.scenario.experiment import load_experiment
+from cosim.scenario.loading import load_experiment
 from cosim.run import run_experiment
 from cosim.sweep import load_sweep, run_sweep
 

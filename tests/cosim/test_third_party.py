@@ -25,7 +25,7 @@ pythonfmu = pytest.importorskip("pythonfmu")
 
 from cosim.cli import main  # noqa: E402
 from cosim.errors import ConfigError, CosimError, FMUError  # noqa: E402
-from cosim.scenario.experiment import parse_experiment  # noqa: E402
+from cosim.scenario.loading import parse_experiment  # noqa: E402
 from cosim.fmu.instance import FMUModel  # noqa: E402
 from cosim.fmu.inspect_fmu import describe, format_text  # noqa: E402
 from cosim.fmu.linearize import linearize, max_relative_error  # noqa: E402

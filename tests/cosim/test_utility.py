@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from cosim.errors import ConfigError
-from cosim.scenario.experiment import parse_experiment
+from cosim.scenario.loading import parse_experiment
 from cosim.control.utility import LoopUtility, concavity, continuous_rms, discrete_rms, utility
 from cosim.analysis.utilities import loop_utility, plot_utility, utilities, utility_table
 

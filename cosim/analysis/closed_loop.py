@@ -14,7 +14,6 @@ networked loop tracks worse, never better, than this (up to the noise it adds).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -117,16 +116,13 @@ def margins(experiment, i: int) -> dict[str, float]:
     ``i``'s continuous loop L(s) = C(s) P(s) (inf: no crossing), and its closed-loop poles."""
     import control as ct
 
+    from cosim.control.utility import loop_margins
+
     cl = continuous_loop(experiment, i)
     p, c = cl.plant, cl.controller
-    L = ct.ss(c.A, c.B[:, :1], c.C[:1], c.D[:1, :1]) * ct.ss(p.A, p.B[:, :1], p.C[:1], p.D[:1, :1])
-    gm, pm, _, wpc, wgc, _ = ct.stability_margins(L)
-    poles = np.linalg.eigvals(np.asarray(closed_loop(cl).A))
-    if not math.isfinite(wpc) or gm < 1e-6:
-        gm, wpc = math.inf, math.nan  # the phase reaches −180° only at ω → 0 (a double integrator): no crossing
-    db = 20 * math.log10(gm) if math.isfinite(gm) and gm > 0 else math.inf
-    return {"gain_margin_db": float(db), "phase_margin_deg": float(pm), "phase_crossover": float(wpc),
-            "gain_crossover": float(wgc), "poles": [complex(z) for z in poles]}
+    out = loop_margins(ct.ss(c.A, c.B[:, :1], c.C[:1], c.D[:1, :1]) * ct.ss(p.A, p.B[:, :1], p.C[:1], p.D[:1, :1]))
+    out["poles"] = [complex(z) for z in np.linalg.eigvals(np.asarray(closed_loop(cl).A))]
+    return out
 
 
 def check_stable(plant_ep, controller_ep, where: str) -> None:
@@ -137,11 +133,19 @@ def check_stable(plant_ep, controller_ep, where: str) -> None:
     p, c = plant_ep.lti, controller_ep.lti
     if p is None or c is None or np.any(p.D[:1, :1] != 0):
         return
+    key = tuple(m.tobytes() + bytes(str(m.shape), "ascii") for m in (p.A, p.B, p.C, p.Bw, c.A, c.B, c.C, c.D))
+    if key in _STABLE:  # generated experiments repeat one plant and controller many times
+        return
     try:
         _SampledLoop((p.A, p.B[:, :1], p.C[:1], p.D[:1, :1], p.Bw[:, :1] if p.Bw.shape[1] else None),
                      (c.A, c.B[:, :1], c.C[:1], c.D[:1, :1]))
     except LoopError as e:
         if e.field == "controller.parameters":
             raise ConfigError(f"{where}.{e.field}: {e}") from None
+        return
     except ValueError:
-        pass  # what only the utility needs is checked where it is used
+        return  # what only the utility needs is checked where it is used
+    _STABLE.add(key)
+
+
+_STABLE: set[tuple] = set()

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from cosim.control.utility import PACKET_BITS, LoopError, LoopUtility, TableUtility, concavity  # noqa: F401
+from cosim.control.utility import LoopError, LoopUtility, TableUtility
 from cosim.errors import ConfigError, CosimError
 
 

@@ -38,14 +38,14 @@ from __future__ import annotations
 
 import math
 from bisect import bisect_right
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 from scipy.interpolate import CubicHermiteSpline
 from scipy.linalg import expm, null_space
 from scipy.optimize import brentq
 
-from cosim.errors import ConfigError, CosimError
+from cosim.errors import ConfigError
 
 PACKET_BITS = 8 * 260  # the paper's 260-byte packets
 
@@ -173,7 +173,7 @@ class _SampledLoop:
 
         n = self.Acl.shape[0]
         W = np.eye(n)
-        probe = [self._phi_full(T) for T in (1e-3, 1e-2, 1e-1)]
+        probe = [self._matrices(T, 0, noise=False, reduced=False)[0][0] for T in (1e-3, 1e-2, 1e-1)]
         N = null_space(ct.obsv(self.Acl, self.c[None, :]), rcond=1e-10)
         if N.shape[1] and all(_invariant(F, N) for F in probe):
             W = null_space(N.T)  # the quotient: N is invariant and unseen, the rest is autonomous
@@ -187,18 +187,10 @@ class _SampledLoop:
         """``what`` with the closed-loop poles and the continuous loop's margins."""
         poles = np.linalg.eigvals(self.Acl)
         text = ", ".join(f"{p.real:.4g}{p.imag:+.4g}j" if abs(p.imag) > 1e-12 else f"{p.real:.4g}" for p in poles)
-        gm, pm, wg, wp = self.margins()
-        return (f"{what} (closed-loop poles {text}; gain margin {_db(gm)}, phase margin {pm:.3g} deg): "
+        m = loop_margins(self.controller * self.plant[:, : self.Bp.shape[1]])
+        gm = "inf" if math.isinf(m["gain_margin_db"]) else f"{m['gain_margin_db']:.3g} dB"
+        return (f"{what} (closed-loop poles {text}; gain margin {gm}, phase margin {m['phase_margin_deg']:.3g} deg): "
                 f"give the controller gains that stabilise this plant (controller.parameters)")
-
-    def margins(self) -> tuple[float, float, float, float]:
-        """(gain margin [abs], phase margin [deg], phase crossover, gain crossover [rad/s]) of
-        the continuous loop L = C(s) P(s), from python-control (inf: no crossing)."""
-        import control as ct
-
-        L = self.controller * self.plant[:, : self.Bp.shape[1]]
-        gm, pm, _, wpc, wgc, _ = ct.stability_margins(L)
-        return float(gm), float(pm), float(wpc), float(wgc)
 
     def continuous_rms(self) -> float:
         """sqrt(c P cᵀ), A_cl P + P A_clᵀ + B_wcl Q B_wclᵀ = 0 (eq. 10, transpose fixed), in
@@ -211,13 +203,6 @@ class _SampledLoop:
         P = ct.lyap(self.W.T @ self.Acl @ self.W, _sym(self._Bwr @ self.Q @ self._Bwr.T))
         return math.sqrt(float(cr @ P @ cr))
 
-    def _phi_full(self, T: float) -> np.ndarray:
-        W, self.W = getattr(self, "W", None), None
-        try:
-            return self._matrices(T, 0, noise=False)[0][0]
-        finally:
-            self.W = W
-
     def phi(self, T: float) -> np.ndarray:
         """Φ_cl at T in the reduced coordinates."""
         return self._matrices(T, 0, noise=False)[0][0]
@@ -225,7 +210,7 @@ class _SampledLoop:
     def spectral_radius(self, T: float) -> float:
         return float(np.max(np.abs(np.linalg.eigvals(self.phi(T)))))
 
-    def _matrices(self, T: float, order: int, noise: bool = True):
+    def _matrices(self, T: float, order: int, noise: bool = True, reduced: bool = True):
         """[Φ_cl, dΦ_cl/dT, ...] and [Q_d,cl, dQ_d,cl/dT, ...] up to ``order`` (≤ 2)."""
         Ap, Bp, Cp, Ac, Bc, Cc, Dc = self.Ap, self.Bp, self.Cp, self.Ac, self.Bc, self.Cc, self.Dc
         Ep, F1p, _ = integrals(Ap, T)
@@ -251,7 +236,7 @@ class _SampledLoop:
             S = np.zeros_like(Phi[0])
             S[: self.np, : self.np] = q
             Qd.append(S)
-        W = self.W
+        W = self.W if reduced else None
         if W is not None and W.shape[0] != W.shape[1]:
             Phi, Qd = [W.T @ F @ W for F in Phi], [W.T @ S @ W for S in Qd]
         return Phi, Qd
@@ -500,8 +485,16 @@ def _orth(M: np.ndarray, rcond: float = 1e-10) -> np.ndarray:
     return U[:, : int(np.sum(sv > rcond * (sv[0] if sv.size else 0.0)))] if sv.size and sv[0] > 0 else U[:, :0]
 
 
-def _db(gm: float) -> str:
-    return "inf" if not math.isfinite(gm) else f"{20 * math.log10(gm):.3g} dB" if gm > 0 else "none"
+def loop_margins(L) -> dict[str, float]:
+    """Gain margin [dB], phase margin [deg] and their crossovers [rad/s] of the loop transfer
+    ``L`` (a ``control`` system), by ``control.stability_margins``; inf where nothing crosses."""
+    import control as ct
+
+    gm, pm, _, wpc, wgc, _ = ct.stability_margins(L)
+    if not math.isfinite(wpc) or gm < 1e-6:
+        gm, wpc = math.inf, math.nan  # the phase reaches −180° only at ω → 0 (a double integrator): no crossing
+    return {"gain_margin_db": 20 * math.log10(gm) if math.isfinite(gm) else math.inf,
+            "phase_margin_deg": float(pm), "phase_crossover": float(wpc), "gain_crossover": float(wgc)}
 
 
 def _longest_run(mask) -> tuple[int, int]:

@@ -86,7 +86,7 @@ SUBSYSTEMS = [  # first match wins, on the profiled function's file
     ("FMU", ("cosim/fmu/instance.py", "cosim/control/ipesh.py", "scipy", "fmpy")),
     ("network/MAC", ("network/", "cosim/federates/network_federate.py")),
     ("RTI", ("cosim/federates/rti.py", "cosim/run.py")),
-    ("cross-layer", ("cosim/adaptation/cross_layer.py", "cosim/adaptation/double_price.py", "cosim/adaptation/optimization.py", "cosim/control/utility.py")),
+    ("cross-layer", ("cosim/adaptation/cross_layer.py", "cosim/adaptation/double_price.py", "cosim/adaptation/optimization.py", "cosim/control/utility.py", "cosim/control/sampled_loop.py")),
     ("trace", ("cosim/output/trace.py", "mcap", "zstandard")),
     ("loops (endpoints, wave, signals)", ("cosim/federates/loop.py", "cosim/control/wave.py", "cosim/federates/signals.py", "cosim/federates/sampling.py")),
 ]

@@ -15,7 +15,7 @@ and the prices follow the projected gradient of the dual (27):
 Each update needs only what its entity sees. Online (:mod:`cosim.adaptation.cross_layer`) the same
 decisions (32, 33: ``rate_from_price``, ``margin_from_prices``) run on measured y_l, ĉ_l and
 delays, the prices travelling in the packet headers, but the price steps are relative
-(log-domain, :class:`cosim.adaptation.cross_layer.RelativeStep`) so that they reach their values from
+(log-domain, :class:`cosim.adaptation.price_steps.RelativeStep`) so that they reach their values from
 any start; the additive steps here are the reference iteration on the model.
 
 Choices (paper: "sufficiently small" steps, no σ bounds):

@@ -116,7 +116,7 @@ def margins(experiment, i: int) -> dict[str, float]:
     ``i``'s continuous loop L(s) = C(s) P(s) (inf: no crossing), and its closed-loop poles."""
     import control as ct
 
-    from cosim.control.utility import loop_margins
+    from cosim.control.sampled_loop import loop_margins
 
     cl = continuous_loop(experiment, i)
     p, c = cl.plant, cl.controller
@@ -128,7 +128,7 @@ def margins(experiment, i: int) -> dict[str, float]:
 def check_stable(plant_ep, controller_ep, where: str) -> None:
     """Refuse, before the run, a loop whose continuous closed loop is unstable in the part
     the output sees (the poles and margins in the message), when both models are known."""
-    from cosim.control.utility import LoopError, _SampledLoop
+    from cosim.control.sampled_loop import LoopError, _SampledLoop
 
     p, c = plant_ep.lti, controller_ep.lti
     if p is None or c is None or np.any(p.D[:1, :1] != 0):

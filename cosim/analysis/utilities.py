@@ -1,5 +1,5 @@
 """Each loop's utility function U_h from the experiment: the built-in models' matrices or a
-third-party plant's linearization (:mod:`cosim.fmu.instance.models`), through
+third-party plant's linearization (:mod:`cosim.fmu.models`), through
 :class:`cosim.control.utility.LoopUtility` (or a loop's own ``utility`` table)."""
 
 from __future__ import annotations
@@ -8,7 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from cosim.control.utility import LoopError, LoopUtility, TableUtility
+from cosim.control.sampled_loop import LoopError
+from cosim.control.utility import LoopUtility, TableUtility
 from cosim.errors import ConfigError, CosimError
 
 

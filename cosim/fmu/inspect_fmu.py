@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cosim.fmu.instance import SIGNAL_TYPES, read_fmu
+from cosim.fmu.description import SIGNAL_TYPES, read_fmu
 
 ORDER = {"input": 0, "output": 1, "parameter": 2, "structuralParameter": 3, "calculatedParameter": 4, "local": 5,
          "independent": 6}

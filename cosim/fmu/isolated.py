@@ -54,7 +54,7 @@ class IsolatedFMU:
         rtol: float = 1e-8,
         kind: str = "auto",
     ) -> None:
-        from cosim.fmu.instance import read_fmu
+        from cosim.fmu.description import read_fmu
 
         path = Path(path)
         self.label = label or path.stem

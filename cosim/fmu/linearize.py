@@ -30,7 +30,8 @@ import numpy as np
 from scipy.linalg import logm
 
 from cosim.errors import FMUError
-from cosim.fmu.instance import FMUModel, _first_line, read_fmu
+from cosim.fmu.description import _first_line, read_fmu
+from cosim.fmu.instance import FMUModel
 from cosim.control.lti import LTI
 from cosim.control.ipesh import integrals
 

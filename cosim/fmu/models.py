@@ -105,7 +105,7 @@ def resolve(spec: Endpoint, where: str, role: str) -> ResolvedEndpoint:
 def check_variables(path: Path, spec: Endpoint, where: str, disturbance: str | None) -> None:
     """input/output/disturbance/states/parameters exist with the right causality (closest
     names suggested) and the start values fit their variables; FMUError naming the field."""
-    from cosim.fmu.instance import SIGNAL_TYPES, _lookup, array_shape, check_start_value, element, flat_index, read_fmu
+    from cosim.fmu.description import SIGNAL_TYPES, _lookup, array_shape, check_start_value, element, flat_index, read_fmu
 
     md = read_fmu(path, f"{where}.fmu")
     variables = {v.name: v for v in md.modelVariables}
@@ -132,7 +132,7 @@ def check_sampling(ep: ResolvedEndpoint, policy: str, where: str) -> None:
     """Adaptive sampling changes the communication step: refuse an FMU that cannot take it."""
     if policy != "adaptive" or not ep.third_party:
         return
-    from cosim.fmu.instance import read_fmu
+    from cosim.fmu.description import read_fmu
 
     md = read_fmu(ep.path, f"{ep.where}.fmu")
     cs = md.coSimulation
@@ -172,7 +172,7 @@ def with_linear_model(ep: ResolvedEndpoint, why: str) -> ResolvedEndpoint:
                           f"directly): a sampled loop needs a plant with dynamics")
     if not lin.states:
         # a black box: the response is measured on the FMU itself, from a saved FMU state
-        from cosim.fmu.instance import read_fmu
+        from cosim.fmu.description import read_fmu
 
         cs = read_fmu(ep.path, f"{ep.where}.fmu").coSimulation
         if cs is None or not cs.canGetAndSetFMUstate:

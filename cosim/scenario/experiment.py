@@ -350,7 +350,7 @@ class Adaptation(Strict):
     Every ``update_period`` seconds each link updates its congestion price ν_l and margin
     σ_l, each flow source its delay price μ_f, each loop its rate z_h = U_h'^{-1}(κ_h);
     ``beta`` and ``gamma`` are the dimensionless price step sizes, scaled per link and
-    flow by their own size (:class:`cosim.adaptation.cross_layer.RelativeStep`: a price moves by at most
+    flow by their own size (:class:`cosim.adaptation.price_steps.RelativeStep`: a price moves by at most
     e^±beta, e^±gamma per update); links measure over the last ``window`` s. The delay
     requirements take one step of Table I (initial step ``adjustment`` s, tolerance
     ``epsilon`` s) once a loop's inner loop has settled: at least ``outer_period`` s after

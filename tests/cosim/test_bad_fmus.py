@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-import cosim.fmu.instance
+import cosim.fmu.description
 import cosim.run
 from cosim.cli import main
 from cosim.errors import FMUError
@@ -125,12 +125,12 @@ def test_bad_fmu_exit_code_2_with_one_line(tmp_path, temp_root, capsys):
 
 
 def test_zip_bomb_caps(tmp_path, temp_root, monkeypatch):
-    assert cosim.fmu.instance.MAX_UNCOMPRESSED == 1 << 30 and cosim.fmu.instance.MAX_ENTRIES == 10000
-    monkeypatch.setattr(cosim.fmu.instance, "MAX_UNCOMPRESSED", 4 << 20)  # the same check, on 4 MiB instead of 1 GiB
+    assert cosim.fmu.description.MAX_UNCOMPRESSED == 1 << 30 and cosim.fmu.description.MAX_ENTRIES == 10000
+    monkeypatch.setattr(cosim.fmu.description, "MAX_UNCOMPRESSED", 4 << 20)  # the same check, on 4 MiB instead of 1 GiB
     path = rewrite(tmp_path / "bad.fmu", add=[("resources/zeros", bytes(8 << 20))])
     assert path.stat().st_size < 200_000
     assert "refused, the archive unpacks to 8 MiB (at most 4 MiB)" in run(tmp_path, path)
-    monkeypatch.setattr(cosim.fmu.instance, "MAX_ENTRIES", 20)
+    monkeypatch.setattr(cosim.fmu.description, "MAX_ENTRIES", 20)
     path = rewrite(tmp_path / "bad.fmu", add=[(f"resources/{i}", b"") for i in range(30)])
     assert "refused, the archive has 3" in run(tmp_path, path) and leftovers(temp_root) == []
 

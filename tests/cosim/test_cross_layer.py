@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.adaptation.cross_layer import RelativeStep, settle_time
+from cosim.adaptation.price_steps import RelativeStep, settle_time
 from cosim.scenario.loading import load_experiment
 from cosim.run import build, load_models, simulate
 from network.analysis import bianchi

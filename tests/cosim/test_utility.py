@@ -21,7 +21,8 @@ import pytest
 
 from cosim.errors import ConfigError
 from cosim.scenario.loading import parse_experiment
-from cosim.control.utility import LoopUtility, concavity, continuous_rms, discrete_rms, utility
+from cosim.control.sampled_loop import continuous_rms, discrete_rms
+from cosim.control.utility import LoopUtility, concavity, utility
 from cosim.analysis.utilities import loop_utility, plot_utility, utilities, utility_table
 
 Cp, Cc, Dc = 0.3413, 32.1, 8.2
@@ -306,7 +307,7 @@ def test_closed_loop_is_ipesh_controller_and_zoh_plant():
     """Φ_cl of the module's loop, assembled by hand from cosim.control.ipesh and a ZOH plant."""
     from cosim.control.ipesh import ipesh
     from cosim.control.passivity import zoh
-    from cosim.control.utility import _SampledLoop
+    from cosim.control.sampled_loop import _SampledLoop
 
     Ap, Bp, Cp2 = np.array([[-1.0, 2.0], [0.0, -0.5]]), np.array([[0.3], [1.0]]), np.array([[1.0, 0.5]])
     Ac, Bc, Cc2, Dc2 = np.array([[-0.3]]), np.array([[1.0]]), np.array([[2.0]]), np.array([[0.7]])

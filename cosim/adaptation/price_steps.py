@@ -1,0 +1,62 @@
+"""The step rule of the online prices, and when a sampling time has settled.
+
+:class:`RelativeStep` moves one price (a link's ν_l, a flow's μ_f) by a measured demand /
+supply ratio, multiplicatively and with an Rprop-adapted gain; :func:`settle_time` is the
+report's "settled at" of a loop's sampling time.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+class RelativeStep:
+    """One price's update for a demand/supply ``ratio`` (its constraint holds at ratio ≤ 1).
+
+    p ← p·ratio^g with the ratio clipped to [1/e, e]: a projected gradient step in log p on
+    the log of the ratio, so any start is reached in a number of updates that grows with the
+    log of its distance, and no single measurement moves a price by more than e^±g. A price
+    near 0 steps as if it were unit/100, so that it can reach 0 and rise again.
+
+    The gain g adapts as in Rprop (Riedmiller & Braun 1993): ×``grow`` while the gradient
+    keeps its sign (far from the answer: up to ``high``·step), ×``shrink`` when it flips
+    (at the answer, measurement noise, a MAC's knee: down to ``low``·step), so the price
+    travels fast from any start and sits still once there.
+    """
+
+    __slots__ = ("step", "gain", "sign", "high", "up")
+    grow, shrink, low = 1.2, 0.5, 0.25  # the gain stays within [low, high] × step
+
+    def __init__(self, step: float, high: float = 1.0, up: float = 1.0) -> None:
+        self.step = self.gain = step
+        self.high, self.up = high, up  # up: the largest log-ratio counted upwards
+        self.sign = 0.0
+
+    def __call__(self, price: float, ratio: float, unit: float) -> float:
+        g = min(math.log(min(max(ratio, 1.0 / math.e), math.e)) if ratio > 0 else -1.0, self.up)
+        sign = (g > 0) - (g < 0)
+        if sign * self.sign < 0:
+            self.gain = max(self.low * self.step, self.gain * self.shrink)
+        elif sign:
+            self.gain = min(self.high * self.step, self.gain * self.grow)
+        self.sign = sign
+        return max(0.0, price + max(price, 0.01 * unit) * (math.exp(self.gain * g) - 1.0))
+
+
+def settle_time(t, T, band: float = 0.05, tail: float = 0.2) -> float | None:
+    """First time after which T_h (sampled at times t) stays within ±band of its final value
+    (None: never).
+
+    The final value is the median of T_h over the last ``tail`` of the run, not its last
+    sample: a last sample at the edge of the measurement noise would shift the band.
+    """
+    if not len(t):
+        return None
+    t, T = np.asarray(t), np.asarray(T)
+    final = float(np.median(T[t >= t[0] + (1 - tail) * (t[-1] - t[0])]))
+    outside = np.nonzero(np.abs(T - final) > band * final)[0]
+    if not len(outside):
+        return float(t[0])
+    return None if outside[-1] + 1 >= len(t) else float(t[outside[-1] + 1])

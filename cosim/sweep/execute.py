@@ -1,0 +1,323 @@
+"""Running a sweep's variants: each in its own process (a local pool, or a Dask cluster),
+resumed where a completed run of the same resolved experiment exists, Ctrl-C and SIGTERM
+stopping them all between two grants."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from cosim.errors import ConfigError, CosimError
+from cosim.sweep.outputs import _write_json, write_outputs
+from cosim.sweep.spec import VARIANT_FILE, Sweep, SweepResult, Variant, load_sweep
+
+
+def _clear_variant_dir(out: Path) -> None:
+    """Remove an earlier (stale or failed) run of this variant, and nothing else."""
+    from cosim.run import RUN_FILES
+
+    if not out.exists():
+        return
+    foreign = [p.name for p in out.iterdir() if p.name not in RUN_FILES | {VARIANT_FILE}]
+    if foreign:
+        raise CosimError(f"{out}: holds files that are not a sweep variant's (e.g. {foreign[0]!r}); move them away")
+    shutil.rmtree(out)
+
+
+def run_variant(task: dict[str, Any]) -> dict[str, Any]:
+    """Run one variant into ``task["dir"]``; return what ``variant.json`` says of it.
+
+    Top level and on plain dicts so that a process pool and Dask can pickle it. Never
+    raises for a failed run: its status and one-line error are in the returned record.
+    """
+    from cosim.scenario.loading import load_experiment
+    from cosim.run import run_experiment
+
+    global _running
+    out = Path(task["dir"])
+    start = time.perf_counter()
+    status, error = "failed", None
+    _running += 1
+    try:
+        _clear_variant_dir(out)
+        experiment, _ = load_experiment(task["base"], task["overrides"], force=task.get("force", False))
+        report = run_experiment(experiment, out, source_text=Path(task["base"]).read_text(encoding="utf-8"),
+                                progress=False)
+        status, error = report["status"], report["error"]
+    except KeyboardInterrupt:
+        status, error = "interrupted", "interrupted by the user"
+    except CosimError as e:
+        error = str(e)
+    except Exception as e:  # an FMU or library bug: recorded, the sweep goes on
+        error = f"{type(e).__name__}: {e}".splitlines()[0]
+    finally:
+        _running -= 1
+    record = {**task["record"], "status": status, "error": error, "wall_time": round(time.perf_counter() - start, 3)}
+    out.mkdir(parents=True, exist_ok=True)
+    _write_json(out / VARIANT_FILE, record)
+    return record
+
+
+_running = 0  # variants running in this process (the orphan watch of a pool worker reads it)
+
+
+def _worker_init(parent: int) -> None:
+    """A local pool worker: out of the terminal's reach, under its parent's orders.
+
+    Its own process group: a terminal's Ctrl-C, or a SIGTERM to the sweep's group, reaches
+    only the parent, which stops the running variants by SIGINT and awaits them
+    (:func:`_run_local`). SIGINT is ignored but while ``cosim.run.simulate`` runs (which
+    installs its own handler: the simulation stops between two grants, the run is written
+    whole); SIGTERM keeps its default, by which the pool ends a broken pool's workers.
+    Should the parent die without ending the pool (SIGKILL), the worker stops its variant
+    the same way and exits: no orphans.
+    """
+    import threading
+
+    try:
+        os.setpgid(0, 0)
+    except OSError:
+        pass
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    threading.Thread(target=_watch_parent, args=(parent,), name="cosim-watch-parent", daemon=True).start()
+
+
+def _watch_parent(parent: int, every: float = 0.5) -> None:
+    while True:
+        time.sleep(every)
+        if os.getppid() == parent:
+            continue
+        if not _running:
+            os._exit(1)
+        os.kill(os.getpid(), signal.SIGINT)  # taken once the simulation runs; until then, again
+
+
+# ---------------------------------------------------------------- the whole sweep
+
+
+def _done(out: Path, variant: Variant) -> dict[str, Any] | None:
+    """The record of a completed earlier run of exactly this variant, else None."""
+    try:
+        record = json.loads((out / VARIANT_FILE).read_text(encoding="utf-8"))
+        report = json.loads((out / "report.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    same = record.get("overrides") == variant.overrides and record.get("experiment") == variant.experiment
+    return record if same and record.get("status") == "completed" and report.get("status") == "completed" else None
+
+
+def run_sweep(path: str | Path, out: str | Path | None = None, workers: int | None = None, scheduler: str | None = None,
+              progress: bool = True, force: bool = False) -> SweepResult:
+    """Run every variant not already done, then write the table and the plot.
+
+    ``scheduler``: the address of a Dask ``distributed`` scheduler (e.g.
+    ``tcp://127.0.0.1:8786``) instead of a local pool of ``workers`` processes.
+    """
+    if workers is not None and workers < 1:
+        raise ConfigError(f"--workers {workers}: expected a number of processes >= 1")
+    if workers is not None and scheduler is not None:
+        raise ConfigError("--workers and --scheduler: give one (the cluster has its own workers)")
+    sweep = load_sweep(path, force)
+    out = Path(out) if out is not None else Path("sweeps") / sweep.name
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out}: exists and is not a directory")
+    client = _connect(scheduler) if scheduler is not None else None  # before anything is written
+    try:
+        # SIGTERM (kill, a batch system, a container's stop) is Ctrl-C: the same clean stop
+        previous = signal.signal(signal.SIGTERM, signal.default_int_handler)
+    except ValueError:  # not the main thread: leave signals alone
+        previous = None
+    try:
+        return _sweep(sweep, out, workers, client, progress, force)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+        if client is not None:
+            client.close()
+
+
+def _connect(address: str):
+    try:
+        from distributed import Client
+    except ImportError:
+        raise CosimError("--scheduler: needs Dask distributed (pip install 'ncs-cosim[dask]')") from None
+    try:
+        return Client(address, timeout="5s")
+    except Exception as e:
+        raise CosimError(f"--scheduler {address}: cannot connect ({type(e).__name__}: {e})".splitlines()[0]) from None
+
+
+def _sweep(sweep: Sweep, out: Path, workers: int | None, client, progress: bool, force: bool = False) -> SweepResult:
+    out.mkdir(parents=True, exist_ok=True)
+    out = out.resolve()
+
+    records: dict[int, dict[str, Any]] = {}
+    tasks = []
+    for v in sweep.variants:
+        earlier = _done(out / v.name, v)
+        if earlier is not None:
+            records[v.index] = {**earlier, "skipped": True}
+        else:
+            record = {"index": v.index, "name": v.name, "swept": v.swept, "overrides": v.overrides, "experiment": v.experiment}
+            tasks.append({"base": str(sweep.base), "overrides": v.overrides, "dir": str(out / v.name), "record": record,
+                          "force": force})
+
+    log = _Progress(len(sweep.variants), len(records), progress)
+    interrupted = False
+    try:
+        if tasks:
+            if client is not None:
+                interrupted = _run_dask(tasks, records, log, client)
+            else:
+                interrupted = _run_local(tasks, records, log, workers or os.cpu_count() or 1)
+    finally:
+        log.close()
+    for v in sweep.variants:  # never started: cancelled by Ctrl-C
+        records.setdefault(v.index, {"index": v.index, "name": v.name, "swept": v.swept, "overrides": v.overrides,
+                                     "experiment": v.experiment, "status": "not run", "error": None, "wall_time": None})
+    result = SweepResult(out, sweep, [records[v.index] for v in sweep.variants], interrupted=interrupted)
+    result.files = write_outputs(result)
+    return result
+
+
+class _Progress:
+    """A tqdm bar over the variants on a terminal; one line per variant in a log."""
+
+    def __init__(self, total: int, skipped: int, enabled: bool):
+        self.enabled = enabled
+        self.bar = None
+        if enabled and sys.stderr.isatty():
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, initial=skipped, unit="variant", file=sys.stderr, leave=False)
+        if enabled and skipped:
+            self.write(f"cosim: {skipped} of {total} variants already done, skipped")
+
+    def write(self, text: str) -> None:
+        if self.bar is not None:
+            self.bar.write(text, file=sys.stderr)
+        elif self.enabled:
+            print(text, file=sys.stderr, flush=True)
+
+    def done(self, record: dict[str, Any]) -> None:
+        if record["status"] != "completed" or self.bar is None:
+            extra = f": {record['error']}" if record.get("error") else ""
+            self.write(f"cosim: {record['name']}: {record['status']} in {record['wall_time'] or 0:.1f} s{extra}")
+        if self.bar is not None:
+            self.bar.update(1)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _lost(task: dict[str, Any], e: BaseException) -> dict[str, Any]:
+    """The record of a variant whose worker itself failed (died, or the cluster lost it)."""
+    return {**task["record"], "status": "failed", "error": f"worker failed: {type(e).__name__}: {e}".splitlines()[0],
+            "wall_time": None}
+
+
+def _collect(task: dict[str, Any], fut, records: list, log) -> None:
+    """A finished future's record into its place in the table (a lost worker as a failure)."""
+    try:
+        record = fut.result()
+    except Exception as e:
+        record = _lost(task, e)
+    records[task["record"]["index"]] = record
+    log.done(record)
+
+
+def _run_local(tasks, records, log, workers: int) -> bool:
+    import multiprocessing
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    workers = min(workers, len(tasks))
+    # spawn: a fresh interpreter per worker, whatever threads the parent has (tqdm, FMUs)
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_worker_init, initargs=(os.getpid(),))
+    queue = list(reversed(tasks))
+    running: dict[Any, dict[str, Any]] = {}
+
+    def collect(fut) -> None:
+        _collect(running.pop(fut), fut, records, log)
+
+    # SIGINT and SIGTERM only note the stop, which the loop below acts on between two steps of
+    # its bookkeeping: a KeyboardInterrupt raised anywhere could lose a variant submitted or
+    # finished in that instant (it would run, or have run, while the table says "not run").
+    # A second one raises: stop waiting for the running variants.
+    stop: list[int] = []
+
+    def on_signal(signum, frame) -> None:
+        stop.append(signum)
+        if len(stop) > 1:
+            raise KeyboardInterrupt
+
+    previous = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            previous[sig] = signal.signal(sig, on_signal)
+        except ValueError:  # not the main thread: Ctrl-C stays a KeyboardInterrupt
+            pass
+    try:
+        try:
+            while (queue or running) and not stop:
+                # no more in the pool than it runs: the executor would start whatever it holds
+                while queue and len(running) < workers and not stop:
+                    task = queue.pop()
+                    running[pool.submit(run_variant, task)] = task
+                done, _ = wait(running, timeout=0.2, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    collect(fut)
+        except KeyboardInterrupt:
+            stop.append(signal.SIGINT)
+        if not stop:
+            pool.shutdown()
+            return False
+        log.write("cosim: interrupted; stopping the running variants, starting no more")
+        patient = True
+        try:
+            while running:
+                # again until they end: a worker still loading its FMUs ignores it (cosim.run.simulate takes
+                # SIGINT only while it runs); the workers are in their own process groups (_worker_init)
+                for proc in list(getattr(pool, "_processes", {}).values()):
+                    try:
+                        os.kill(proc.pid, signal.SIGINT)
+                    except OSError:
+                        pass
+                done, _ = wait(running, timeout=0.5)
+                for fut in done:
+                    collect(fut)
+        except KeyboardInterrupt:  # a second Ctrl-C: stop waiting; each run still writes its directory whole
+            patient = False
+        # the idle workers exit at once; without a second Ctrl-C no worker outlives the sweep
+        pool.shutdown(wait=patient, cancel_futures=True)
+        return True
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _run_dask(tasks, records, log, client) -> bool:
+    from distributed import as_completed
+
+    futures = {}
+    for t in tasks:
+        fut = client.submit(run_variant, t, pure=False, key=f"cosim-sweep-{t['record']['name']}-{os.getpid()}-{time.time_ns()}")
+        futures[fut.key] = (fut, t)
+    try:
+        for fut in as_completed([f for f, _ in futures.values()]):
+            _collect(futures[fut.key][1], fut, records, log)
+        return False
+    except KeyboardInterrupt:
+        log.write("cosim: interrupted; cancelling the variants not finished (a running one finishes on its worker)")
+        client.cancel([f for f, _ in futures.values() if not f.done()])
+        return True
+
+
+# ---------------------------------------------------------------- table and plot

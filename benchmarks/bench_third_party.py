@@ -76,7 +76,7 @@ def main() -> None:
         sys.exit(f"{SHARED} not found: the third-party FMUs live beside the project")
     names = list(PLANTS) + (list(MORE) if args.more else [])
     jobs = [(n, e, args.duration) for n in names for e in ("single_hop.yaml", "single_hop_fixed.yaml")]
-    print(f"{args.duration:g} s runs; error = the report's tracking_error (mean |r − y| after 1 s), "
+    print(f"{args.duration:g} s runs; error = the report's tracking_error (mean |r − y| after the first reference period), "
           f"bound = the continuous closed loop's")
     print("| FMU | experiment | linear model | margins (gain, phase) | error | bound | ratio |")
     print("|---|---|---|---|---:|---:|---:|")

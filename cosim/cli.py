@@ -59,10 +59,10 @@ def _run(args: argparse.Namespace) -> int:
         if adaptation:  # where the online algorithm settled, against the model's optimum of W
             model = adaptation.get("model") or {}
             optimum = (model.get("W") or {}).get("T", {})
-            print(f"{'adaptation':<12} {'T [s]':>9} {'D [s]':>9} {'settled at':>11} {'model W T':>10}")
+            print(f"{'adaptation':<12} {'T [s]':>9} {'D [s]':>9} {'within ±5 %':>11} {'model W T':>10}")
             for name, lp in adaptation["loops"].items():
                 f = lambda x, s: "-" if x is None else format(x, s)
-                settle = "never" if lp["settle_time"] is None else f"{lp['settle_time']:.1f} s"
+                settle = "never" if lp["settle_time"] is None else f"from {lp['settle_time']:.1f} s"
                 print(f"{name:<12} {f(lp['sampling_time'], '9.4g')} {f(lp['delay_requirement'], '9.4g')} {settle:>11} "
                       f"{f(optimum.get(name), '10.4g')}")
         print(f"report: {out / 'report.md'}")

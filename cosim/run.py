@@ -30,9 +30,11 @@ from cosim.fmu.instance import FMUModel
 from cosim.adaptation.cross_layer import AdaptiveSampling, CrossLayerFederate, LoopState
 from cosim.federates.loop import ControllerNode, LoopRecord, PlantNode, WaveControllerNode, WavePlantNode, _Port, _ProbePort
 from cosim.fmu.models import ResolvedEndpoint, open_endpoint
+from cosim.federates.monitor import WINDOWS_SCHEMA, WINDOWS_TOPIC, NetworkMonitor, window_length
 from cosim.federates.network_federate import ChannelFederate, NetworkFederate, PacketFederate
 from cosim.federates.packet_network import add_loop_flows, build_network
-from cosim.output.report import build_report, first_burst, report_header, write_report
+from cosim.output.plots import PLOTS, Timelines, first_burst
+from cosim.output.report import build_report, report_header, write_report
 from cosim.federates.rti import RTI
 from cosim.federates.sampling import FixedSampling, SamplingClock, loop_phase
 from cosim.federates.streams import STREAM_DISTURBANCE, STREAM_NETWORK, rng
@@ -54,6 +56,7 @@ class Scenario:
     models: list[FMUModel] = field(default_factory=list)
     trace: TraceWriter | None = None
     cross_layer: CrossLayerFederate | None = None
+    monitor: NetworkMonitor | None = None
 
     def close(self) -> None:
         if self.trace is not None:
@@ -172,7 +175,18 @@ def build(experiment: Experiment, pairs: list[tuple[FMUModel, FMUModel]], trace:
     if adaptive and not check_only:
         cross_layer = build_cross_layer(experiment, network, adaptive, trace)
         rti.join(cross_layer)
-    return Scenario(experiment, rti, network, records, trace=trace, cross_layer=cross_layer)
+    monitor = None
+    if not check_only:  # joins last: it reads the counters after every other federate's events at its instants
+        write = None
+        if trace is not None:
+            windows_channel = trace.channel(WINDOWS_TOPIC, WINDOWS_SCHEMA)
+
+            def write(t, row, _w=trace.write_json, _c=windows_channel):
+                _w(_c, t, row)
+
+        monitor = NetworkMonitor(network, window_length(experiment.duration), write)
+        rti.join(monitor)
+    return Scenario(experiment, rti, network, records, trace=trace, cross_layer=cross_layer, monitor=monitor)
 
 
 def build_cross_layer(experiment: Experiment, network, adaptive, trace) -> CrossLayerFederate:
@@ -255,6 +269,7 @@ def run_experiment(
             except KeyboardInterrupt as e:
                 status, error, raised = "interrupted", "interrupted by the user", e
             simulated = scenario.rti.now[0] if status != "completed" else experiment.duration
+            scenario.monitor.snapshot(simulated)
             stats = scenario.network.stats(simulated)
             adaptation = scenario.cross_layer.summary() if scenario.cross_layer is not None else None
             models = linear_models(experiment, pairs)
@@ -266,7 +281,10 @@ def run_experiment(
                 trace.write_json(trace.channel(STATUS_TOPIC, STATUS_SCHEMA), simulated, done)
                 trace.close()
             report = build_report(report_header(resolved), scenario.records, stats, simulated, status, error, adaptation, models)
-            write_report(report, scenario.records, work, plots=plots and status != "interrupted", burst=first_burst(resolved))
+            timelines = Timelines(scenario.monitor.windows,
+                                  {lp.name: lp.history for lp in scenario.cross_layer.loops} if scenario.cross_layer else {})
+            write_report(report, scenario.records, work, plots=plots and status != "interrupted", burst=first_burst(resolved),
+                         timelines=timelines)
         except BaseException:
             if trace is not None:
                 trace.close()
@@ -331,7 +349,7 @@ def umask() -> int:
     return mask
 
 
-RUN_FILES = {"trace.mcap", "report.json", "report.md", "outputs.png", "tracking_error.png", "sampling_time.png"}
+RUN_FILES = {"trace.mcap", "report.json", "report.md", *PLOTS}
 
 
 def check_out_dir(out: Path) -> None:

@@ -15,7 +15,7 @@
 name: multi_hop_grid
 duration: 180
 seed: 1
-reference: {kind: sine, period: 1.0, amplitude: 1.0}
+reference: {kind: sine, period: 20.0, amplitude: 1.0}   # s (docs/results.md)
 network:
   kind: packet
   mac: maxweight       # scheduling on the congestion prices (eq. 31)
@@ -41,6 +41,7 @@ loops:
     plant:      {fmu: robot_joint, node: n1}
     controller: {fmu: pi_controller, node: n4}
     sampling:   {policy: adaptive, period: 0.05, delay_requirement: optimal}
+    wave:       {fill: energy_hold}   # passive; holds through late samples (docs/results.md)
   - name: loop2
     plant:
       fmu: robot_joint
@@ -48,6 +49,7 @@ loops:
       disturbance: {psd: 1.0, bursts: {every: 15, duration: 1, start: 15}}
     controller: {fmu: pi_controller, node: n8}
     sampling:   {policy: adaptive, period: 0.05, delay_requirement: optimal}
+    wave:       {fill: energy_hold}   # passive; holds through late samples (docs/results.md)
   - name: loop3
     plant:
       fmu: robot_joint
@@ -55,3 +57,4 @@ loops:
       disturbance: {psd: 1.0, bursts: {every: 15, duration: 1, start: 15}}
     controller: {fmu: pi_controller, node: n12}
     sampling:   {policy: adaptive, period: 0.05, delay_requirement: optimal}
+    wave:       {fill: energy_hold}   # passive; holds through late samples (docs/results.md)

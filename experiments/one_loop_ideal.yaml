@@ -2,9 +2,9 @@
 # left of the tracking error is the discretization's. Shrink the sampling period to watch
 # it approach the continuous-time loop.
 name: one_loop_ideal
-duration: 20
+duration: 60
 seed: 0
-reference: {kind: sine, period: 1.0, amplitude: 1.0}
+reference: {kind: sine, period: 20.0, amplitude: 1.0}   # s (docs/results.md)
 network: {kind: ideal}
 loops:
   - name: joint

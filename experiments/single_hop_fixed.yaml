@@ -7,7 +7,7 @@ duration: 180          # s (paper: 180 s)
 seed: 1
 reference:
   kind: sine
-  period: 1.0          # s: 80 samples at the paper's optimal T = 0.0125 s
+  period: 20.0         # s: what the Sec. VI gains follow (docs/results.md); --set reference.period=1 for 1 Hz
   amplitude: 1.0
 network:
   kind: fixed
@@ -22,6 +22,7 @@ loops:
     plant:      {fmu: robot_joint, node: n1}
     controller: {fmu: pi_controller, node: n2}
     sampling:   {policy: fixed, period: 0.0125}
+    wave:       {fill: energy_hold}   # passive; holds through late samples (docs/results.md)
   - name: loop2
     plant:
       fmu: robot_joint
@@ -29,6 +30,7 @@ loops:
       disturbance: {psd: 1.0, bursts: {every: 15, duration: 1, start: 15}}
     controller: {fmu: pi_controller, node: n4}
     sampling:   {policy: fixed, period: 0.0125}
+    wave:       {fill: energy_hold}   # passive; holds through late samples (docs/results.md)
   - name: loop3
     plant:
       fmu: robot_joint
@@ -36,3 +38,4 @@ loops:
       disturbance: {psd: 1.0, bursts: {every: 15, duration: 1, start: 15}}
     controller: {fmu: pi_controller, node: n6}
     sampling:   {policy: fixed, period: 0.0125}
+    wave:       {fill: energy_hold}   # passive; holds through late samples (docs/results.md)

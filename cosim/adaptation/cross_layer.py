@@ -84,26 +84,31 @@ TRACE_LINK_SCHEMA = {
 }
 TRACE_LOOP_SCHEMA = {
     "title": "cosim.LoopRate",
-    "description": "A loop's cross-layer state after an update",
+    "description": "A loop's cross-layer state after an update (null: not finite, e.g. the delay of a lost packet)",
     "type": "object",
     "properties": {
         "t": {"type": "number"}, "loop": {"type": "string"},
-        "kappa": {"type": "number", "description": "κ_h, the sum of prices on its two flows"},
-        "rate": {"type": "number", "description": "z_h [bit/s]"},
-        "T": {"type": "number", "description": "sampling time T_h [s]"},
-        "D": {"type": "number", "description": "delay requirement D_h [s]"},
-        "mu_sensor": {"type": "number"}, "mu_control": {"type": "number"},
-        "delay_sensor": {"type": "number", "description": "d_f of the sensor flow at its destination [s]"},
-        "delay_control": {"type": "number", "description": "d_f of the control flow at its destination [s]"},
-        "violation_sensor": {"type": "number", "description": "the violation of D_h the sensor flow's source integrated"},
-        "violation_control": {"type": "number", "description": "the same for the control flow"},
+        "kappa": {"type": ["number", "null"], "description": "κ_h, the sum of prices on its two flows"},
+        "rate": {"type": ["number", "null"], "description": "z_h [bit/s]"},
+        "T": {"type": ["number", "null"], "description": "sampling time T_h [s]"},
+        "D": {"type": ["number", "null"], "description": "delay requirement D_h [s]"},
+        "mu_sensor": {"type": ["number", "null"]}, "mu_control": {"type": ["number", "null"]},
+        "delay_sensor": {"type": ["number", "null"], "description": "d_f of the sensor flow at its destination [s]"},
+        "delay_control": {"type": ["number", "null"], "description": "d_f of the control flow at its destination [s]"},
+        "violation_sensor": {"type": ["number", "null"], "description": "the violation of D_h the sensor flow's source integrated"},
+        "violation_control": {"type": ["number", "null"], "description": "the same for the control flow"},
     },
     "required": ["t", "loop", "kappa", "rate", "T", "D", "mu_sensor", "mu_control", "delay_sensor", "delay_control",
                  "violation_sensor", "violation_control"],
 }
 LINK_FORMAT = b'{"t":%r,"link":"%s","nu":%r,"sigma":%r,"y":%r,"c_hat":%r,"lam":%r}'
-LOOP_FORMAT = (b'{"t":%r,"loop":"%s","kappa":%r,"rate":%r,"T":%r,"D":%r,"mu_sensor":%r,"mu_control":%r,"delay_sensor":%r,'
-               b'"delay_control":%r,"violation_sensor":%r,"violation_control":%r}')
+LOOP_FORMAT = (b'{"t":%r,"loop":"%s","kappa":%s,"rate":%s,"T":%s,"D":%s,"mu_sensor":%s,"mu_control":%s,"delay_sensor":%s,'
+               b'"delay_control":%s,"violation_sensor":%s,"violation_control":%s}')
+
+
+def _json_number(x: float) -> bytes:
+    """x as JSON: null where it is not finite (a lost packet's delay counts as beyond any bound)."""
+    return repr(x).encode() if math.isfinite(x) else b"null"
 
 
 class AdaptiveSampling:
@@ -357,10 +362,9 @@ class CrossLayerFederate:
         lp.recent.append((t, lp.policy.period))
         lp.history.add(t, lp.policy.period, lp.D)
         if self.trace is not None:
-            self.trace.write(self._loop_channel, t, LOOP_FORMAT % (
-                t, lp.name.encode(), lp.kappa, lp.rate, lp.policy.period, lp.D, lp.mu["sensor"], lp.mu["control"],
-                sensor.delay_at_dst or 0.0, control.delay_at_dst or 0.0, sensor.violation_echoed or 0.0,
-                control.violation_echoed or 0.0))
+            values = (lp.kappa, lp.rate, lp.policy.period, lp.D, lp.mu["sensor"], lp.mu["control"], sensor.delay_at_dst or 0.0,
+                      control.delay_at_dst or 0.0, sensor.violation_echoed or 0.0, control.violation_echoed or 0.0)
+            self.trace.write(self._loop_channel, t, LOOP_FORMAT % (t, lp.name.encode(), *map(_json_number, values)))
 
     def _settled(self, lp: LoopState, t: float) -> bool:
         """Table I may take its next step: at least ``outer_period`` s since the last one,

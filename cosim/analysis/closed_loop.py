@@ -14,6 +14,7 @@ networked loop tracks worse, never better, than this (up to the noise it adds).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -107,6 +108,8 @@ def tracking_error(experiment, i: int, points_per_period: int = 400) -> float:
     resp = ct.forced_response(sys, T=t, U=U, X0=X0)
     e = np.asarray(resp.outputs)[1]
     keep = t >= start
+    if keep.sum() < 2:  # shorter than the reference's first period: nothing measured (the report's null)
+        return math.nan
     # the trapezoid rule on |e|, as the run's mean over its steps
     return float(np.trapezoid(np.abs(e[keep]), t[keep]) / (t[keep][-1] - t[keep][0]))
 

@@ -110,6 +110,10 @@ class NetworkFederate:
         """Network-wide figures beyond the flows' (links, airtime); none for simple channels."""
         return {}
 
+    def busy_airtime(self, now: float) -> float | None:
+        """Time during [0, now] some frame was on the air (None: the network has no channel)."""
+        return None
+
     def stats(self, duration: float) -> dict:
         """The counters the report is computed from, as written to ``/network/stats``."""
         return {"t": duration, "kind": self.kind, "flows": [flow_stats(f) for f in self.flows], **self.summary(duration)}
@@ -290,6 +294,10 @@ class PacketFederate(NetworkFederate):
     @property
     def in_flight(self) -> int:
         return self.network.in_network()
+
+    def busy_airtime(self, now: float) -> float | None:
+        mac = self.network.mac
+        return mac.airtime_fraction(now) * now if hasattr(mac, "airtime_fraction") else mac.airtime
 
     def summary(self, duration: float) -> dict:
         from network.report import network_summary

@@ -11,6 +11,7 @@ A failed or interrupted run's trace replays to its own failed or interrupted rep
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import tempfile
@@ -19,33 +20,46 @@ from typing import Any
 
 from cosim.errors import ConfigError
 from cosim.federates.loop import LoopRecord
-from cosim.output.report import build_report, first_burst, report_header, write_report
+from cosim.federates.monitor import WINDOWS_TOPIC, NetworkWindows
+from cosim.federates.series import DecimatedSeries
+from cosim.output.plots import PLOTS, Timelines, first_burst
+from cosim.output.report import build_report, report_header, write_report
 from cosim.output.trace import LOOP_TOPIC, STATS_TOPIC, STATUS_TOPIC
 from cosim.output.trace_network import open_trace, recorded_experiment
 
-PLOTS = ("outputs.png", "tracking_error.png", "sampling_time.png")
+ADAPTATION_LOOPS_TOPIC = "/adaptation/loops"
 
 
-def read_trace(path: str | Path) -> tuple[dict, list[LoopRecord], dict, dict]:
-    """(experiment as run, a JSON dict; loop records; /network/stats, /run/status) of a trace; ConfigError if it lacks any."""
+def read_trace(path: str | Path) -> tuple[dict, list[LoopRecord], dict, dict, Timelines]:
+    """(experiment as run, a JSON dict; loop records; /network/stats, /run/status; the
+    figures' timelines) of a trace; ConfigError if it lacks any of the first four."""
     path = Path(path)
     f, reader = open_trace(path, "trace")
     with f:
         experiment = recorded_experiment(reader, path, "trace")
         records = {LOOP_TOPIC.format(lp["name"]): LoopRecord(lp["name"], metrics_from=experiment["reference"]["period"])
                    for lp in experiment["loops"]}
-        seen: set[str] = set()
+        timelines = Timelines()
         stats = status = None
-        try:
-            for _, channel, message in reader.iter_messages(topics=[*records, STATS_TOPIC, STATUS_TOPIC], log_time_order=False):
+        topics = [*records, STATS_TOPIC, STATUS_TOPIC, WINDOWS_TOPIC, ADAPTATION_LOOPS_TOPIC]
+        try:  # every channel in write order, as the run added to its records
+            for _, channel, message in reader.iter_messages(topics=topics, log_time_order=False):
                 topic = channel.topic
-                seen.add(topic)
                 d = json.loads(message.data)
                 if topic == STATS_TOPIC:
                     stats = d
                 elif topic == STATUS_TOPIC:
                     status = d
-                else:  # in write order, as LoopRecord.add was called during the run
+                elif topic == WINDOWS_TOPIC:
+                    if timelines.network is None:
+                        timelines.network = NetworkWindows([str(i) for i in range(len(d["sent"]))])
+                    timelines.network.add(d)
+                elif topic == ADAPTATION_LOOPS_TOPIC:
+                    h = timelines.adaptation.get(d["loop"])
+                    if h is None:
+                        h = timelines.adaptation[d["loop"]] = DecimatedSeries(("t", "T", "D"))
+                    h.add(d["t"], *(math.nan if d[k] is None else d[k] for k in ("T", "D")))
+                else:
                     records[topic].add(d["t"], d["r"], d["y"], d["T"])
         except Exception as e:  # a truncated or corrupt file
             raise ConfigError(f"trace {path}: unreadable ({type(e).__name__}: {e})") from None
@@ -53,14 +67,16 @@ def read_trace(path: str | Path) -> tuple[dict, list[LoopRecord], dict, dict]:
         missing = STATS_TOPIC if stats is None else STATUS_TOPIC
         raise ConfigError(f"trace {path}: no {missing} message, written when a run ends; the run was killed "
                           "or the trace predates cosim replay, so its report cannot be recomputed")
-    return experiment, list(records.values()), stats, status
+    if timelines.network is not None:
+        timelines.network.flows = [fl["name"] for fl in stats["flows"]]
+    return experiment, list(records.values()), stats, status, timelines
 
 
 def replay(path: str | Path, out: str | Path | None = None, plots: bool = True) -> dict[str, Any]:
     """Recompute ``report.json``, ``report.md`` and the plots of a trace into ``out``
     (default: ``<run dir>-replay`` beside the trace's directory); return the report."""
     path = Path(path)
-    experiment, records, stats, status = read_trace(path)
+    experiment, records, stats, status, timelines = read_trace(path)
     report = build_report(report_header(experiment), records, stats, status["simulated"], status["status"], status["error"],
                           status["adaptation"], status.get("models"))
     out = Path(out) if out is not None else default_out(path)
@@ -71,7 +87,8 @@ def replay(path: str | Path, out: str | Path | None = None, plots: bool = True) 
     # moved into place: no half-written report, the trace untouched
     work = Path(tempfile.mkdtemp(prefix=f".{out.name}.replay-", dir=out.parent))
     try:
-        write_report(report, records, work, plots=plots and status["status"] != "interrupted", burst=first_burst(experiment))
+        write_report(report, records, work, plots=plots and status["status"] != "interrupted", burst=first_burst(experiment),
+                     timelines=timelines)
         for name in PLOTS:
             if not (work / name).exists() and (out / name).exists():
                 (out / name).unlink()  # an earlier replay's plot would not match this report

@@ -19,11 +19,14 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from cosim.federates.loop import LoopRecord
+
+if TYPE_CHECKING:
+    from cosim.output.plots import Timelines
 
 
 def _num(x: float | None, digits: int = 10) -> float | None:
@@ -154,119 +157,19 @@ def report_markdown(report: dict[str, Any]) -> str:
                       f"conflict graph, MAC {model['mac']}); its optimum: W^l T = "
                       + ", ".join(_fmt(x) for x in model["Wl"]["T"].values()) + " s; W T = "
                       + ", ".join(_fmt(x) for x in model["W"]["T"].values()) + " s."]
-    lines += ["", "![outputs](outputs.png)", "", "![tracking error](tracking_error.png)", "", "![sampling time](sampling_time.png)", ""]
+    lines += ["", "![outputs](outputs.png)", "", "![tracking error](tracking_error.png)", "", "![sampling time](sampling_time.png)", "",
+              "![network](network.png)", ""]
     return "\n".join(lines)
 
 
 def write_report(report: dict[str, Any], records: list[LoopRecord], out: Path, plots: bool = True,
-                 burst: tuple[float, float] | None = None) -> None:
-    """report.json, report.md and (``plots``) the figures; ``burst``: (start, duration) of
-    the first disturbance burst, for outputs.png's windows."""
+                 burst: tuple[float, float] | None = None, timelines: "Timelines | None" = None) -> None:
+    """report.json, report.md and (``plots``) the figures (:mod:`cosim.output.plots`);
+    ``burst``: (start, duration) of the first disturbance burst, for outputs.png's windows;
+    ``timelines``: the network's windows and the adaptation's D_h over time."""
     (out / "report.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
     (out / "report.md").write_text(report_markdown(report), encoding="utf-8")
     if plots and any(rec.t for rec in records):
-        write_plots(records, out, period=report.get("metrics_from"), burst=burst, end=report.get("simulated"),
-                    adaptation=report.get("adaptation"))
+        from cosim.output.plots import write_plots
 
-
-def plot_windows(end: float, period: float, burst: tuple[float, float] | None) -> list[tuple[str, float, float]]:
-    """(label, from, to) of outputs.png's windows: three reference periods at the start,
-    around the first disturbance burst inside the run (if any), at the end."""
-    width = min(3 * period, end)
-    windows = [("start", 0.0, width)]
-    if burst is not None and burst[0] < end:
-        lo, hi = max(0.0, burst[0] - period), min(end, burst[0] + burst[1] + period)
-        if lo >= width:
-            windows.append(("disturbance burst", lo, hi))
-    if end - width > windows[-1][2]:
-        windows.append(("end", end - width, end))
-    return windows
-
-
-def write_plots(records: list[LoopRecord], out: Path, max_points: int = 20000, period: float | None = None,
-                burst: tuple[float, float] | None = None, end: float | None = None, adaptation: dict | None = None) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    def thin(rec: LoopRecord):
-        step = max(1, len(rec.t) // max_points)
-        t = np.asarray(rec.t[::step])
-        return t, np.asarray(rec.r[::step]), np.asarray(rec.y[::step]), np.asarray(rec.T[::step])
-
-    n = len(records)
-    series = [thin(rec) for rec in records]
-    # outputs.png: r and y in windows of a few reference periods — the start, around the
-    # first disturbance burst, the end (where the adaptation has settled) — over a panel of
-    # |r − y| over the whole run, averaged per reference period, so that any duration reads
-    end = end or max(float(rec.t[-1]) for rec in records if rec.t)
-    P = period or end / 10
-    windows = plot_windows(end, P, burst)
-    fig = plt.figure(figsize=(4.2 * len(windows) + 1.0, 2.0 * n + 2.6))
-    grid = fig.add_gridspec(n + 1, len(windows), height_ratios=[1.0] * n + [1.1])
-    for i, (rec, (t, r, y, _)) in enumerate(zip(records, series)):
-        for j, (label, lo, hi) in enumerate(windows):
-            ax = fig.add_subplot(grid[i, j])
-            keep = (t >= lo) & (t <= hi)
-            ax.plot(t[keep], r[keep], "k--", lw=0.8, label="reference r")
-            ax.plot(t[keep], y[keep], lw=0.9, label=f"{rec.name} output y")
-            ax.set_xlim(lo, hi)
-            if i == 0:
-                ax.set_title(f"{label}: {lo:g}–{hi:g} s", fontsize=9)
-            if j == 0:
-                ax.set_ylabel(rec.name)
-            if i == 0 and j == len(windows) - 1:
-                ax.legend(loc="upper right", fontsize=7)
-    ax = fig.add_subplot(grid[n, :])
-    for rec, (t, r, y, _) in zip(records, series):
-        edges = np.arange(0.0, end + P, P)
-        idx = np.digitize(t, edges) - 1
-        e = np.abs(r - y)
-        sums, counts = np.bincount(idx, e, len(edges)), np.bincount(idx, None, len(edges))
-        ok = counts > 0
-        ax.plot(edges[ok] + P / 2, sums[ok] / counts[ok], lw=0.9, label=rec.name)
-    for label, lo, hi in windows:
-        ax.axvspan(lo, hi, color="0.9", zorder=0)
-    ax.set_xlim(0, end)
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel(f"mean |r − y| per {P:g} s")
-    ax.legend(fontsize=7, ncol=min(n, 6))
-    fig.suptitle("Plant outputs and reference (windows shaded below), tracking error over the whole run")
-    fig.tight_layout()
-    fig.savefig(out / "outputs.png", dpi=110)
-    plt.close(fig)
-
-    for fname, title, ylabel, pick in (
-        ("tracking_error.png", "Tracking error |r − y|", "|r − y|", lambda s: np.abs(s[1] - s[2])),
-        ("sampling_time.png", "Sampling time", "T [s]", lambda s: s[3]),
-    ):
-        fig, ax = plt.subplots(figsize=(9, 3.2))
-        for k, (rec, s) in enumerate(zip(records, series)):
-            line, = ax.plot(s[0], pick(s), lw=0.8, label=rec.name, drawstyle="steps-post" if fname.startswith("sampling") else "default")
-            lp = (adaptation or {}).get("loops", {}).get(rec.name)
-            if fname.startswith("sampling") and lp is not None:  # where the adaptation aims: D_h, and the model's optimum
-                if lp.get("delay_requirement") is not None:
-                    ax.axhline(lp["delay_requirement"], color=line.get_color(), ls="--", lw=0.7,
-                               label="final delay requirement D_h" if k == 0 else None)
-                optimum = (((adaptation.get("model") or {}).get("W") or {}).get("T") or {}).get(rec.name)
-                if optimum is not None:
-                    ax.axhline(optimum, color=line.get_color(), ls=":", lw=0.9, label="model's optimum of W" if k == 0 else None)
-        ax.set_xlabel("time [s]")
-        ax.set_ylabel(ylabel)
-        ax.set_title(title)
-        ax.legend(fontsize=8)
-        fig.tight_layout()
-        fig.savefig(out / fname, dpi=110)
-        plt.close(fig)
-
-
-def first_burst(resolved: dict) -> tuple[float, float] | None:
-    """(start, duration) of the earliest disturbance burst of any loop (None: none), from the
-    experiment's JSON dump (the run's and the trace's ``experiment.resolved``)."""
-    bursts = [(lp["plant"].get("disturbance") or {}).get("bursts") for lp in resolved["loops"]]
-    bursts = [b for b in bursts if b]
-    if not bursts:
-        return None
-    b = min(bursts, key=lambda b: b["start"])
-    return (b["start"], b["duration"])
+        write_plots(records, out, report, burst=burst, timelines=timelines)

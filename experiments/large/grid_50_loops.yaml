@@ -5,7 +5,7 @@
 name: grid_50_loops
 duration: 60
 seed: 1
-reference: {kind: sine, period: 1.0, amplitude: 1.0}
+reference: {kind: sine, period: 20.0, amplitude: 1.0}   # s (docs/results.md)
 network:
   kind: packet
   mac: dcf
@@ -25,6 +25,7 @@ generate:
   plant: {fmu: robot_joint}
   controller: {fmu: pi_controller}
   sampling: {policy: fixed, period: 0.1}
+  wave: {fill: energy_hold}     # passive; holds through late samples (docs/results.md)
   disturbance: {psd: 1.0, bursts: {every: 15, duration: 1, start: 15}}
   disturbed_every: 2
   stagger: 0.3

@@ -4,6 +4,7 @@ near the measured wall time."""
 
 from __future__ import annotations
 
+import re
 import time
 from pathlib import Path
 
@@ -18,7 +19,7 @@ ROOT = Path(__file__).resolve().parents[2]
 IDEAL = (ROOT / "experiments" / "one_loop_ideal.yaml").read_text()
 SINGLE_HOP = ROOT / "experiments" / "single_hop.yaml"
 
-MICROSECOND = IDEAL.replace("duration: 20", "duration: 3600").replace("period: 0.0125}", "period: 1.0e-6}")
+MICROSECOND = re.sub(r"(?m)^duration: .*$", "duration: 3600", IDEAL).replace("period: 0.0125}", "period: 1.0e-6}")
 MILLION_NODES = (SINGLE_HOP.read_text().replace("mac: maxweight", "mac: dcf").split("  topology:")[0] + "  topology: {random: {n: 1000000, area: 100000}}\n"
                  + "loops:\n  - {name: a, plant: {fmu: robot_joint, node: n1}, controller: {fmu: pi_controller, node: n2},"
                    " sampling: {policy: fixed, period: 0.0125}}\n")

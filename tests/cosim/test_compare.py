@@ -21,7 +21,7 @@ PNG = b"\x89PNG\r\n\x1a\n"
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     base = tmp_path_factory.mktemp("runs")
-    common = ["duration=6", "trace.level=signals"]
+    common = ["duration=6", "trace.level=signals", "reference.period=2"]
     for name, extra in (("adaptive", []), ("fixed", [f"loops.{i}.sampling.policy=fixed" for i in range(3)])):
         exp, _ = load_experiment(ROOT / "experiments" / "single_hop.yaml", common + extra)
         run_experiment(exp, base / name, progress=False, plots=False)

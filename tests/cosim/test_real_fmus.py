@@ -87,7 +87,9 @@ def test_the_plant_drops_in_and_tracks_near_the_continuous_loop(tmp_path, name, 
     """Loop 1's plant replaced, wave variables on (single_hop: adaptive sampling over the
     packet network; single_hop_fixed: fixed T over a constant delay): the run completes and
     its tracking error lies within 1.5× of the continuous closed loop's (python-control)."""
-    exp, _ = load_experiment(ROOT / "experiments" / experiment, overrides(name, 8.0))
+    # at 1 Hz, as issue 14 measured: the bundled 20 s reference leaves no period to measure
+    # in 8 s (benchmarks/bench_third_party.py runs it for 180 s: the README's table)
+    exp, _ = load_experiment(ROOT / "experiments" / experiment, overrides(name, 8.0) + ["reference.period=1"])
     bound = tracking_error(exp, 0)
     report = run_experiment(exp, tmp_path / "r", progress=False, plots=False)
     assert report["status"] == "completed"
@@ -178,7 +180,7 @@ def test_margins_of_the_paper_loop_are_the_closed_form():
 def test_the_continuous_loop_tracks_the_sine_as_its_transfer_function_says():
     """E/R = s² / (s² + k D_c s + k C_c) for the robot joint (k = 0.3413) under the PI: the
     steady error is a sine of amplitude |E(jω)/R(jω)|, whose mean modulus is 2/π of it."""
-    exp, _ = load_experiment(ROOT / "experiments" / "single_hop.yaml", ["duration=40"])
+    exp, _ = load_experiment(ROOT / "experiments" / "single_hop.yaml", ["duration=40", "reference.period=1"])
     k, w = 0.3413, 2 * math.pi
     s = 1j * w
     amplitude = abs(s * s / (s * s + k * 8.2 * s + k * 32.1))
@@ -231,7 +233,7 @@ def test_a_plant_the_default_pi_cannot_stabilise_is_refused_and_runs_with_its_ow
     assert len(err) == 1 and err[0].startswith("cosim: error: loops.0.controller.parameters: the continuous closed loop")
     assert f"{unstable.real:.4g}" in err[0] and "phase margin" in err[0]
     exp, _ = load_experiment(ROOT / "experiments" / "single_hop_fixed.yaml",
-                             base + ["duration=8", "trace.level=off", "loops.0.controller.parameters={C: 0.5, D: 1.0}"])
+                             base + ["duration=8", "trace.level=off", "reference.period=1", "loops.0.controller.parameters={C: 0.5, D: 1.0}"])
     report = run_experiment(exp, tmp_path / "ok", progress=False, plots=False)
     bound = tracking_error(exp, 0)
     assert bound / 1.5 <= report["loops"][0]["tracking_error"] <= 1.5 * bound
@@ -245,7 +247,7 @@ def test_a_black_box_plant_gets_wave_variables_by_measuring_its_response(tmp_pat
     runs, exps = {}, {}
     for method in ("model_exchange", "identification"):
         exps[method], _ = load_experiment(ROOT / "experiments" / experiment, overrides("Dymola 2022x FMI 2 SpringPendulumExtForce1D", 8.0)
-                                          + [f"loops.0.plant.linearization.method={method}"])
+                                          + [f"loops.0.plant.linearization.method={method}", "reference.period=1"])
         runs[method] = run_experiment(exps[method], tmp_path / method, progress=False, plots=False)
     black_box = runs["identification"]
     assert black_box["models"]["loop1"]["plant"]["method"].startswith("identification (ARX")

@@ -12,6 +12,7 @@ import pytest
 from mcap.reader import make_reader
 
 from cosim.scenario.loading import load_experiment, parse_experiment
+from cosim.output.plots import PLOTS
 from cosim.output.replay import replay
 from cosim.run import run_experiment
 from cosim.output.trace import JsonDecoderFactory, TraceWriter
@@ -43,8 +44,9 @@ RUNS = [
 def test_replay_recomputes_the_report_byte_for_byte(tmp_path, name, path, overrides):
     # the paper runs' 20 s reference would leave no tracking error to compare in 8 s
     exp, _ = load_experiment(ROOT / "experiments" / path, overrides + ["duration=8", "reference.period=2"])
-    report = run_experiment(exp, tmp_path / "run", progress=False, plots=name == "fixed")
-    again = replay(tmp_path / "run" / "trace.mcap", tmp_path / "replay", plots=name == "fixed")
+    plots = name in ("fixed", "adaptive")
+    report = run_experiment(exp, tmp_path / "run", progress=False, plots=plots)
+    again = replay(tmp_path / "run" / "trace.mcap", tmp_path / "replay", plots=plots)
     assert again == report == json.loads((tmp_path / "replay" / "report.json").read_text())
     for f in ("report.json", "report.md"):
         assert (tmp_path / "replay" / f).read_bytes() == (tmp_path / "run" / f).read_bytes()
@@ -53,9 +55,10 @@ def test_replay_recomputes_the_report_byte_for_byte(tmp_path, name, path, overri
     assert ("adaptation" in report) == adaptive
     if exp.network.kind == "packet":
         assert report["network"]["links"] and report["network"]["mac"] == exp.network.mac
-    if name == "fixed":
-        for png in ("outputs.png", "tracking_error.png", "sampling_time.png"):
+    if plots:  # drawn from the same numbers: D_h over time and the network's windows come back from the trace
+        for png in PLOTS:
             assert (tmp_path / "replay" / png).stat().st_size > 1000
+            assert (tmp_path / "replay" / png).read_bytes() == (tmp_path / "run" / png).read_bytes(), png
 
 
 def test_cli_replay_of_a_failed_run_and_of_overrides(tmp_path):
@@ -115,7 +118,7 @@ def test_every_channel_decodes_and_matches_its_schema(tmp_path):
     report = run_experiment(exp, tmp_path / "run", progress=False, plots=False)
     counts = decoded_messages(tmp_path / "run" / "trace.mcap")
     assert {"/loops/loop1", "/loops/loop2", "/loops/loop3", "/network/packets", "/adaptation/links",
-            "/adaptation/loops", "/network/stats", "/run/status"} == set(counts)
+            "/adaptation/loops", "/network/stats", "/run/status", "/network/windows"} == set(counts)
     assert counts["/loops/loop2"] == report["loops"][1]["samples"]
     assert counts["/adaptation/loops"] == 3 * 14  # an update every 0.2 s, from 0.2 s to 2.8 s
     # the documented channels are the ones written
@@ -128,7 +131,7 @@ def test_every_channel_decodes_and_matches_its_schema(tmp_path):
 
 FIXED = [f"loops.{i}.sampling={{policy: fixed, period: 0.015}}" for i in range(3)]
 DCF = ("paper/single_hop_loss10.yaml", ["duration=14", "reference.period=7"] + FIXED)
-LOSSY = ("single_hop_fixed.yaml", ["duration=6", "network.loss=0.2", "network.delay=0.02"])
+LOSSY = ("single_hop_fixed.yaml", ["duration=6", "reference.period=2", "network.loss=0.2", "network.delay=0.02"])
 
 
 def loops(report):
@@ -202,7 +205,7 @@ def test_replay_errors_are_one_line_exit_2(tmp_path):
 
 
 def test_outputs_png_windows_are_the_start_the_first_burst_and_the_end():
-    from cosim.output.report import plot_windows
+    from cosim.output.plots import plot_windows
 
     assert plot_windows(180.0, 1.0, (15.0, 1.0)) == [("start", 0.0, 3.0), ("disturbance burst", 14.0, 17.0), ("end", 177.0, 180.0)]
     assert plot_windows(180.0, 20.0, None) == [("start", 0.0, 60.0), ("end", 120.0, 180.0)]

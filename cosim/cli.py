@@ -84,10 +84,29 @@ def _network(args: argparse.Namespace) -> int:
         raise CosimError(f"--periods {args.periods!r}: expected comma-separated sampling times in seconds, e.g. 0.02,0.0125,0.01") from None
     if any(T <= 0 for T in periods):
         raise CosimError(f"--periods {args.periods!r}: sampling times must be > 0")
-    rows = network_study(experiment, periods, args.duration)
+    backends = ("packet", "ns3") if args.backend == "both" else (args.backend,)
+    results = {}
+    for backend in backends:
+        if backend == "ns3":
+            from cosim.federates.ns3_network import ns3_network_study
+
+            results[backend] = ns3_network_study(experiment, periods, args.duration)
+        else:
+            results[backend] = network_study(experiment, periods, args.duration)
     if args.json:
-        print(json.dumps(rows, indent=2))
+        print(json.dumps(results if len(backends) > 1 else results[backends[0]], indent=2))
         return 0
+    print(f"{experiment.name}: network alone, {len(experiment.loops)} loops x 2 periodic flows, "
+          f"{args.duration or experiment.duration:g} s, MAC {experiment.network.mac}, backend {' | '.join(backends)}")
+    f = lambda x, spec: "-" if x is None else format(x, spec)
+    cells = ("airtime", "delay [s]", "p95 [s]", "loss", "queued")
+    print(f"{'T [s]':>8} {'load':>7} " + " | ".join(" ".join(f"{c:>9}" for c in cells) for _ in backends))
+    for i, T in enumerate(periods):
+        rows = [results[b][i] for b in backends]
+        print(f"{T:8.4g} {rows[0]['utilization']:7.1%} " + " | ".join(
+            f"{f(r['airtime'], '9.1%')} {f(r['delay_mean'], '9.4g')} {f(r['delay_p95'], '9.4g')} {f(r['loss'], '9.2%')} "
+            f"{r['in_network']:9d}" for r in rows))
+    return 0
     print(f"{experiment.name}: network alone, {len(experiment.loops)} loops x 2 periodic flows, "
           f"{args.duration or experiment.duration:g} s, MAC {experiment.network.mac}")
     print(f"{'T [s]':>8} {'load':>7} {'airtime':>8} {'delay [s]':>10} {'p95 [s]':>9} {'max [s]':>9} {'loss':>7} {'queued':>7}")
@@ -292,6 +311,8 @@ def parser() -> argparse.ArgumentParser:
     net.add_argument("--duration", type=float, help="simulated seconds per sampling time (default: the experiment's)")
     net.add_argument("--set", action="append", metavar="PATH=VALUE", help="override a field (repeatable)")
     net.add_argument("--json", action="store_true", help="print the rows as JSON")
+    net.add_argument("--backend", choices=("packet", "ns3", "both"), default="packet",
+                     help="the Python packet network, ns-3 (pip install -e '.[ns3]'), or both side by side (default packet)")
     net.add_argument("--force", action="store_true", help="skip the resource estimate's limits (as cosim run --force)")
     net.set_defaults(func=_network)
 

@@ -123,6 +123,16 @@ def build(experiment: Experiment, pairs: list[tuple[FMUModel, FMUModel]], trace:
         network = TraceNetworkFederate(rti, network_from, on_packet)
     elif net.kind == "packet":
         network = PacketFederate(rti, build_network(experiment, STREAM_NETWORK), net.packet_size, on_packet)
+    elif net.kind == "ns3":
+        from cosim.federates.ns3_network import Ns3Federate
+
+        if check_only:  # the topology and routes are checked without starting ns-3 (one simulator per process)
+            from cosim.federates.ns3_network import check_routes
+
+            check_routes(experiment)
+            network = NetworkFederate(rti, on_packet)
+        else:
+            network = Ns3Federate(rti, experiment, on_packet)
     else:
         channel = IdealChannel() if net.kind == "ideal" else FixedChannel(net.delay, net.loss, rng(experiment.seed, STREAM_NETWORK))
         network = ChannelFederate(rti, channel, on_packet)
@@ -260,6 +270,7 @@ def run_experiment(
 
                 trace = Tee(trace, live) if trace is not None else Tee(live)
             scenario = build(experiment, pairs, trace, network_from=recorded)
+            stack.callback(getattr(scenario.network, "close", lambda: None))  # ns-3: its simulator destroyed
             status, error, raised = "completed", None, None
             started = True
             try:

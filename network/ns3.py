@@ -27,6 +27,7 @@ QUEUE_FULL, RETRY_LIMIT, NO_ROUTE = "queue full", "retry limit", "no route"  # a
 # LLC/SNAP (8) + IPv4 (20) + UDP (8) bytes: a packet of `size` bytes is a UDP datagram of
 # size − HEADERS, so that the MAC frame carries `size` bytes as the Python network's does
 HEADERS = 36
+_REASONS = {-1: None, 0: QUEUE_FULL, 1: RETRY_LIMIT, 2: NO_ROUTE}
 _RATES = {1e6: "DsssRate1Mbps", 2e6: "DsssRate2Mbps", 5.5e6: "DsssRate5_5Mbps", 11e6: "DsssRate11Mbps"}
 
 _GLUE = r"""
@@ -36,13 +37,28 @@ _GLUE = r"""
 #include "ns3/wifi-module.h"
 #include "ns3/mobility-module.h"
 #include "ns3/traffic-control-module.h"
+#include "ns3/default-simulator-impl.h"
 #include <algorithm>
+#include <limits>
 #include <string>
 #include <unordered_map>
 #include <vector>
 
 namespace cosim_ns3 {
 using namespace ns3;
+
+// the time of the simulator's next event: DefaultSimulatorImpl keeps its queue private and
+// has no accessor; an explicit instantiation may name a private member (C++ [temp.spec])
+struct EventsOf { typedef Ptr<Scheduler> DefaultSimulatorImpl::*type; friend type Member(EventsOf); };
+template <typename Tag, typename Tag::type M> struct Expose { friend typename Tag::type Member(Tag) { return M; } };
+template struct Expose<EventsOf, &DefaultSimulatorImpl::m_events>;
+
+inline double NextEventTime() {  // [s]; +inf when nothing is scheduled
+  Ptr<DefaultSimulatorImpl> impl = DynamicCast<DefaultSimulatorImpl>(Simulator::GetImplementation());
+  Ptr<Scheduler> events = PeekPointer(impl)->*Member(EventsOf());
+  if (events->IsEmpty()) return std::numeric_limits<double>::infinity();
+  return Time(events->PeekNext().key.m_ts).GetSeconds();
+}
 
 struct Fate { int flow; int seq; double sent; double at; int reason; };  // reason: -1 delivered, 0 queue full, 1 retry limit, 2 no route
 
@@ -57,6 +73,8 @@ class Net {
   std::vector<Fate> fates;
   std::vector<std::pair<double, double>> air;   // PHY TX intervals of every node
   uint16_t port = 9000;
+  bool haltOnFate = false;  // RunAhead: stop right after the event that settled a packet
+  size_t settled = 0;
 
   void Build(const std::vector<double>& xs, const std::vector<double>& ys, double range, const std::string& rate,
              const std::string& basic, uint32_t queue, uint32_t cwMin, uint32_t cwMax, uint32_t ssrc, uint32_t slrc,
@@ -145,8 +163,9 @@ class Net {
       Simulator::Schedule(Seconds(t) - Simulator::Now(), &Net::Send, this, flow, seq0 + k, bytes);
   }
 
-  void SendAt(double t, int flow, int seq, uint32_t bytes) {
-    Simulator::Schedule(Seconds(t) - Simulator::Now(), &Net::Send, this, flow, seq, bytes);
+  void SendAt(double t, int flow, int seq, uint32_t bytes) {  // now if t is within the 1 ns RunAhead may have gone past
+    Time delay = Seconds(t) - Simulator::Now();
+    Simulator::Schedule(delay.IsNegative() ? Seconds(0) : delay, &Net::Send, this, flow, seq, bytes);
   }
 
   void Settle(uint64_t uid, int reason) {
@@ -157,6 +176,7 @@ class Net {
     f.reason = reason;
     fates.push_back(f);
     inflight.erase(it);
+    if (haltOnFate) Simulator::Stop();
   }
 
   void Received(Ptr<Socket> socket) {
@@ -182,8 +202,8 @@ class Net {
   double Airtime(double until) {  // the union of the TX intervals within [0, until]
     std::sort(air.begin(), air.end());
     double total = 0.0, end = 0.0;
-    for (auto& [a, b] : air) {
-      a = std::min(a, until); b = std::min(b, until);
+    for (const auto& interval : air) {
+      double a = std::min(interval.first, until), b = std::min(interval.second, until);
       if (b <= end) continue;
       total += b - std::max(a, end);
       end = b;
@@ -201,6 +221,21 @@ class Net {
   void RunUntil(double t) {
     Simulator::Stop(Seconds(t) - Simulator::Now());
     Simulator::Run();
+  }
+
+  // every event before `limit` (at it too if `inclusive`), stopping after the first one that
+  // settles a packet's fate; true if it stopped there (the caller hands the packet on and
+  // asks again). A stop event 1 ns before or after `limit`: ns-3's resolution.
+  bool RunAhead(double limit, bool inclusive) {
+    size_t before = fates.size();
+    Time stop = Seconds(limit) + NanoSeconds(inclusive ? 1 : -1);
+    if (stop <= Simulator::Now() || NextEventTime() > stop.GetSeconds()) return false;
+    haltOnFate = true;
+    EventId e = Simulator::Stop(stop - Simulator::Now());
+    Simulator::Run();
+    haltOnFate = false;
+    Simulator::Cancel(e);
+    return fates.size() > before;
   }
 };
 
@@ -281,10 +316,29 @@ class Ns3Network:
     def run(self, until: float) -> None:
         self.net.RunUntil(until)
 
+    def run_ahead(self, limit: float, inclusive: bool) -> bool:
+        """Events before ``limit`` (and at it if ``inclusive``), halting after the first that
+        settles a packet: True then (new entries in :meth:`fates`)."""
+        return bool(self.net.RunAhead(limit, inclusive))
+
+    def next_event_time(self) -> float:
+        return float(load().NextEventTime())
+
+    @property
+    def now(self) -> float:
+        import cppyy
+
+        return float(cppyy.gbl.ns3.Simulator.Now().GetSeconds())
+
     def fates(self) -> list[tuple[int, int, float, float, str | None]]:
         """(flow, seq, sent, at, drop reason or None) of every packet whose fate is known."""
-        reasons = {-1: None, 0: QUEUE_FULL, 1: RETRY_LIMIT, 2: NO_ROUTE}
-        return [(f.flow, f.seq, f.sent, f.at, reasons[f.reason]) for f in self.net.fates]
+        return [(f.flow, f.seq, f.sent, f.at, _REASONS[f.reason]) for f in self.net.fates]
+
+    def take_fates(self) -> list[tuple[int, int, float, float, str | None]]:
+        """:meth:`fates` since the last call, forgotten here (bounded memory over a long run)."""
+        out = self.fates()
+        self.net.fates.clear()
+        return out
 
     @property
     def in_network(self) -> int:

@@ -1,5 +1,6 @@
 """The experiment's packet network on ns-3 (:mod:`network.ns3`): the network study of
-``cosim network --backend ns3``, side by side with the Python network's.
+``cosim network --backend ns3``, side by side with the Python network's, and
+:class:`Ns3Federate`, the network of ``network.kind: ns3`` in ``cosim run``.
 
 The same topology, ranges, data and basic rates, packet size, queue limit, DCF parameters
 and routes (the Python network's shortest paths, or the experiment's ``routes``) as
@@ -9,11 +10,14 @@ and routes (the Python network's shortest paths, or the experiment's ``routes``)
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 
 from cosim.errors import ConfigError
+from cosim.federates.network_federate import Flow, NetworkFederate, Packet, PacketHook
+from cosim.federates.rti import RTI, Time
 from cosim.scenario.experiment import Experiment
 from cosim.scenario.network_checks import build_topology, check_nodes, positions
 
@@ -23,7 +27,7 @@ EXTRA = "ns-3 is not installed: pip install -e '.[ns3]' (PyPI ns3 3.44)"
 def ns3_network(experiment: Experiment, seed: int):
     """An :class:`network.ns3.Ns3Network` of the experiment; ConfigError where it does not fit."""
     spec = experiment.network
-    if spec.kind != "packet" or spec.mac != "dcf":
+    if spec.kind not in ("packet", "ns3") or spec.mac != "dcf":
         raise ConfigError("network: the ns-3 backend runs kind: packet with mac: dcf (802.11b DCF)")
     if spec.cs_range != spec.tx_range:
         raise ConfigError(f"network.cs_range: {spec.cs_range:g} m; the ns-3 backend models cs_range = tx_range only")
@@ -41,6 +45,22 @@ def ns3_network(experiment: Experiment, seed: int):
         raise ConfigError(EXTRA) from None
     except ValueError as e:
         raise ConfigError(f"network.capacity: {e}") from None
+
+
+def check_routes(experiment: Experiment) -> None:
+    """Every loop's flows routable on the experiment's topology (ConfigError naming the field)."""
+    from network.topology import TopologyError
+
+    spec = experiment.network
+    topology = build_topology(spec)
+    check_nodes(experiment, topology)
+    for i, loop in enumerate(experiment.loops):
+        for name, src, dst in ((f"{loop.name}/sensor", loop.plant.node, loop.controller.node),
+                               (f"{loop.name}/control", loop.controller.node, loop.plant.node)):
+            try:
+                topology.route(src, dst, spec.routes.get(name))
+            except TopologyError as e:
+                raise ConfigError(f"{f'network.routes.{name}' if name in spec.routes else f'loops.{i}'}: {e}") from None
 
 
 def ns3_network_study(experiment: Experiment, periods: list[float], duration: float | None = None) -> list[dict[str, Any]]:
@@ -96,3 +116,82 @@ def ns3_network_study(experiment: Experiment, periods: list[float], duration: fl
                       for f in flows for v in (per_flow[f.index],)},
         })
     return rows
+
+
+class Ns3Federate(NetworkFederate):
+    """ns-3 as the RTI's network federate, driven as :class:`~cosim.federates.network_federate.PacketFederate`
+    drives the Python network: its request is the time of ns-3's next event; a grant runs
+    ns-3 on through every event that would be its next grant anyway (:meth:`RTI.lookahead`),
+    halting after each packet whose fate is settled — a delivery goes to the receiving endpoint
+    stamped with its arrival (the receiver's request may move, and the lookahead with it), a
+    drop is counted with its reason. A loop's packet enters ns-3 at its sampling instant."""
+
+    kind = "ns3"
+
+    def __init__(self, rti: RTI, experiment, on_packet: PacketHook | None = None) -> None:
+        super().__init__(rti, on_packet)
+        spec = experiment.network
+        check_routes(experiment)
+        self.topology = build_topology(spec)
+        self.routes = spec.routes
+        self.net = ns3_network(experiment, experiment.seed)
+        self.packet_size = spec.packet_size
+        self._flows: dict[int, Flow] = {}      # by ns-3 flow index
+        self._packets: dict[int, Packet] = {}  # in ns-3, by the id ns-3 carries
+        self._id = 0
+
+    def add_flow(self, name: str, loop: str, src: str, dst: str) -> Flow:
+        flow = super().add_flow(name, loop, src, dst)
+        ns3_flow = self.net.add_flow(name, self.topology.route(src, dst, self.routes.get(name)))
+        flow.path = ns3_flow.path
+        self._flows[ns3_flow.index] = flow
+        flow.ns3_index = ns3_flow.index
+        return flow
+
+    def next_event_time(self) -> Time | None:
+        t = self.net.next_event_time()
+        if math.isinf(t) or not self._packets:
+            return None  # nothing of ours in ns-3: its own events (none after the start) can wait
+        now = self.rti.now
+        return (t, 0) if t > now[0] else now
+
+    def receive(self, packet: Packet, time: Time) -> None:
+        packet.flow.sent += 1
+        self._id += 1
+        self._packets[self._id] = packet
+        if self.on_packet is not None:
+            self.on_packet("send", time[0], packet.flow.name, packet.seq, 0.0, "", "")
+        self.net.send_at(time[0], self.net.flows[packet.flow.ns3_index], self._id, self.packet_size)
+
+    def time_advance_grant(self, time: Time) -> None:
+        while True:
+            limit, inclusive = self.rti.lookahead()
+            halted = self.net.run_ahead(limit, inclusive)
+            for index, ident, sent, at, reason in self.net.take_fates():
+                packet = self._packets.pop(ident)
+                flow = self._flows[index]
+                if reason is None:
+                    self._deliver(packet, (at, 0) if at > time[0] else time)
+                else:
+                    flow.drop(reason)
+                    if self.on_packet is not None:
+                        self.on_packet("drop", at, flow.name, packet.seq, 0.0, reason, "")
+            if not halted:
+                break
+        now = self.net.now
+        if now > time[0]:
+            self.rti.ran_ahead((min(now, self.rti.lookahead()[0]), 0))
+
+    @property
+    def in_network(self) -> int:
+        return len(self._packets)
+
+    def summary(self, duration: float) -> dict:
+        return {"mac": "dcf (ns-3)", "airtime": self.net.airtime(duration) if duration > 0 else None, "links": [],
+                "in_network": self.in_network}
+
+    def busy_airtime(self, now: float) -> float | None:
+        return self.net.airtime(now) * now if now > 0 else 0.0
+
+    def close(self) -> None:
+        self.net.close()

@@ -74,7 +74,7 @@ STATS_SCHEMA = {
     "type": "object",
     "properties": {
         "t": {"type": "number", "description": "simulated time [s]"},
-        "kind": {"type": "string", "enum": ["ideal", "fixed", "packet", "trace"]},
+        "kind": {"type": "string", "enum": ["ideal", "fixed", "packet", "ns3", "trace"]},
         "flows": {"type": "array", "items": {
             "type": "object",
             "properties": {

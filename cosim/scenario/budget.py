@@ -144,7 +144,7 @@ def _hops(spec, experiment) -> list[tuple[float, float]]:
     """Per loop, the hops of its sensor and control flows: the route given, else the
     straight-line distance over tx_range (at least 1; a lower bound of the shortest path)."""
     loops = experiment.loops
-    if spec.kind != "packet":
+    if spec.kind not in ("packet", "ns3"):
         return [(0.0, 0.0)] * len(loops)
     t, r = spec.topology, spec.tx_range
     pos = None
@@ -181,7 +181,7 @@ def estimate(experiment) -> Estimate:
     spec = experiment.network
     duration = experiment.duration
     est = Estimate(loops=len(experiment.loops))
-    if spec.kind == "packet":
+    if spec.kind in ("packet", "ns3"):
         topology_estimate(spec, est)
     hops = _hops(spec, experiment)
     adaptive = False

@@ -330,7 +330,20 @@ class PacketNetwork(NetworkBase):
         return v
 
 
-Network = Annotated[Union[IdealNetwork, FixedNetwork, PacketNetwork], Field(discriminator="kind")]
+class Ns3Network(PacketNetwork):
+    """The same network on ns-3 (``pip install -e '.[ns3]'``): every field of ``kind: packet``,
+    with ``mac: dcf`` (802.11b DCF; max-weight has no ns-3 counterpart)."""
+
+    kind: Literal["ns3"]
+
+    @model_validator(mode="after")
+    def _dcf_only(self) -> "Ns3Network":
+        if self.mac != "dcf":
+            raise ValueError(f"mac {self.mac!r}: ns-3 runs IEEE 802.11 DCF; expected mac: dcf")
+        return self
+
+
+Network = Annotated[Union[IdealNetwork, FixedNetwork, PacketNetwork, Ns3Network], Field(discriminator="kind")]
 
 
 class Trace(Strict):
@@ -426,7 +439,7 @@ class Experiment(Strict):
         return loops
 
 
-_NETWORK_KINDS = {"ideal", "fixed", "packet"}
+_NETWORK_KINDS = {"ideal", "fixed", "packet", "ns3"}
 
 
 # ---------------------------------------------------------------- loop generator

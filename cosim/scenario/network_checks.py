@@ -84,7 +84,7 @@ def name_problem(experiment: Experiment):
     """The first loop endpoint or route naming a node or flow that does not exist, as
     (field path, message, path of the YAML line) — or None. Needs no geometry."""
     spec = experiment.network
-    if spec.kind != "packet":
+    if spec.kind not in ("packet", "ns3"):
         return None
     problem = _endpoint_problem(experiment)
     if problem is not None:
@@ -122,7 +122,7 @@ def network_problem(experiment: Experiment, topology: Topology | None = None):
     other node (any of an explicit topology, or one a loop uses), a route over a missing
     link, a plant and controller that are not connected. Builds the topology if not given."""
     spec = experiment.network
-    if spec.kind != "packet":
+    if spec.kind not in ("packet", "ns3"):
         return None
     problem = name_problem(experiment)
     if problem is not None:

@@ -37,7 +37,7 @@ def test_single_hop_has_the_paper_parameters():
     ("period: 0.0125}", "perod: 0.0125}", "exp.yaml:24: loops.0.sampling: unknown key 'perod' (did you mean 'period'?)"),
     ("duration: 180 ", "duration: -3 ", "exp.yaml:6: duration: expected a number > 0"),
     ("delay: 0.005", "delay: fast", "exp.yaml:14: network.delay: expected a number, got 'fast'"),
-    ("kind: fixed", "kind: wifi", "exp.yaml:13: network.kind: expected kind one of ['fixed', 'ideal', 'packet'], got 'wifi'"),
+    ("kind: fixed", "kind: wifi", "exp.yaml:13: network.kind: expected kind one of ['fixed', 'ideal', 'ns3', 'packet'], got 'wifi'"),
     ("name: loop2", "name: loop1", "loops: duplicate loop name 'loop1'"),
     ("loss: 0.0", "loss: 1.5", "exp.yaml:15: network.loss: expected a number < 1"),
     ("policy: fixed", "policy: sometimes", "loops.0.sampling.policy: expected 'fixed' or 'adaptive', got 'sometimes'"),

@@ -86,3 +86,43 @@ def test_what_ns3_does_not_model_is_refused_in_one_line():
     exp, _ = load_experiment(EXPERIMENT, ["network.mac=dcf", "network.cs_range=400"])
     with pytest.raises(ConfigError, match="cs_range"):
         ns3_network_study(exp, [0.02], 1.0)
+
+
+FIXED = ["network.mac=dcf", "duration=8", "reference.period=2", "trace.level=packets"] + [
+    f"loops.{i}.sampling.{k}={v}" for i in range(3) for k, v in (("policy", "fixed"), ("delay_requirement", 0.01))]
+
+
+def run(tmp_path, name: str, kind: str) -> dict:
+    args = [sys.executable, "-m", "cosim.cli", "run", str(EXPERIMENT), "-q", "--out", str(tmp_path / name)]
+    for o in FIXED + [f"network.kind={kind}"]:
+        args += ["--set", o]
+    res = subprocess.run(args, capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    return json.loads((tmp_path / name / "report.json").read_text())
+
+
+@needs_ns3
+def test_the_loops_run_over_ns3_as_over_the_python_network_and_replay(tmp_path):
+    """network.kind: ns3 in cosim run: three loops at T = 12.5 ms (below the knee) deliver
+    every packet on both networks, their delays within a quarter and their tracking errors
+    within 10 % of each other; the same seed gives the same report; the trace replays to it."""
+    ns3, python = run(tmp_path, "ns3", "ns3"), run(tmp_path, "packet", "packet")
+    assert ns3["status"] == "completed" and ns3["network"]["kind"] == "ns3"
+    for a, b in zip(python["loops"], ns3["loops"]):
+        assert a["loss"] == b["loss"] == 0.0
+        assert b["delay"] == pytest.approx(a["delay"], rel=0.25), (a, b)
+        assert b["tracking_error"] == pytest.approx(a["tracking_error"], rel=0.10), (a, b)
+    assert sum(f["delivered"] for f in ns3["network"]["flows"]) + ns3["network"]["in_network"] == \
+        sum(f["sent"] for f in ns3["network"]["flows"])
+    assert run(tmp_path, "ns3_again", "ns3") == ns3
+    res = subprocess.run([sys.executable, "-m", "cosim.cli", "replay", str(tmp_path / "ns3" / "trace.mcap"), "--out",
+                          str(tmp_path / "replay")], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert (tmp_path / "replay" / "report.json").read_bytes() == (tmp_path / "ns3" / "report.json").read_bytes()
+
+
+def test_an_ns3_experiment_is_checked_like_a_packet_one():
+    with pytest.raises(ConfigError, match="expected mac: dcf"):
+        load_experiment(EXPERIMENT, ["network.kind=ns3"])  # single_hop schedules by max-weight
+    with pytest.raises(ConfigError, match="adaptive sampling needs"):
+        load_experiment(EXPERIMENT, ["network.kind=ns3", "network.mac=dcf"])  # no prices over ns-3 yet

@@ -113,6 +113,8 @@ class Station:
         "backoff", "drawn", "counting", "count_start", "expiry", "token",
         # medium as this node sees it
         "busy_until", "nav", "eifs_until", "rx", "tx_start", "tx_end",
+        # cca_time: the medium as it was before a frame this node does not sense yet
+        "unsensed_until", "busy_before",
     )
 
     def __init__(self, index: int, name: str, cw: int) -> None:
@@ -139,6 +141,8 @@ class Station:
         self.eifs_until = 0.0                # defer at least until (EIFS after a frame not decoded)
         self.rx: list[list] = []             # frames sensed here, not yet ended: [sender, decodable so far, start, end]
         self.tx_start = self.tx_end = -1.0   # own latest frame
+        self.unsensed_until = -1.0           # a frame arrived idle at a; until a + cca_time it looks idle here
+        self.busy_before = 0.0               # busy_until before that frame
 
     def __repr__(self) -> str:
         return f"Station({self.name})"
@@ -155,7 +159,10 @@ class DCF:
     ``ack_timeout`` / ``cts_timeout`` (after the DATA / RTS ends; default SIFS + ACK / CTS +
     slot), ``immediate_access`` (True: the standard's access on an idle medium; False: every
     packet reaching an idle station is backed off, as ns-2.35 does with bugFix_timer_),
-    ``trace`` (False; True keeps every frame in :attr:`frames`: (start, end, kind, src, dst,
+    ``cca_time`` (0: a frame is sensed the instant it arrives; :data:`network.phy80211.CCA_TIME`
+    = 15 µs: only that long after, so stations deciding to send within it of each other's
+    start collide — an access on an idle medium, or a backoff ending, before the frame is
+    sensed still transmits), ``trace`` (False; True keeps every frame in :attr:`frames`: (start, end, kind, src, dst,
     decoded by dst, NAV duration)).
 
     Counters: :attr:`successes` (ACKed DATA), :attr:`collisions` (failed DATA/RTS attempts
@@ -170,7 +177,8 @@ class DCF:
                  short_retry_limit: int = SHORT_RETRY_LIMIT, long_retry_limit: int = LONG_RETRY_LIMIT,
                  rts_threshold: int | None = None, data_rate: float = DATA_RATE, basic_rate: float = BASIC_RATE,
                  slot: float = SLOT, sifs: float = SIFS, ack_timeout: float | None = None,
-                 cts_timeout: float | None = None, immediate_access: bool = True, trace: bool = False) -> None:
+                 cts_timeout: float | None = None, immediate_access: bool = True, cca_time: float = 0.0,
+                 trace: bool = False) -> None:
         if cw_min < 0 or cw_max < cw_min:
             raise ValueError(f"need 0 <= cw_min <= cw_max, got cw_min={cw_min}, cw_max={cw_max}")
         if short_retry_limit < 0 or long_retry_limit < 0:
@@ -183,6 +191,9 @@ class DCF:
         self.short_retry_limit, self.long_retry_limit = short_retry_limit, long_retry_limit
         self.rts_threshold = rts_threshold
         self.immediate_access = immediate_access
+        if cca_time < 0 or cca_time >= slot:
+            raise ValueError(f"need 0 <= cca_time < slot, got {cca_time}")
+        self.cca_time = cca_time
         self.data_rate, self.basic_rate = data_rate, basic_rate
         self.slot, self.sifs = slot, sifs
         self.difs = sifs + 2 * slot
@@ -313,7 +324,8 @@ class DCF:
         through the backoff procedure; it is handed over here only after the ACK.
         """
         now = self.sim.now
-        ready = s.busy_until + self.difs
+        busy = s.busy_before if now < s.unsensed_until else s.busy_until  # a frame not yet sensed (cca_time)
+        ready = busy + self.difs
         if s.eifs_until > ready:
             ready = s.eifs_until
         free = self.immediate_access and not forwarded
@@ -321,7 +333,7 @@ class DCF:
             self._send(s)
             return
         s.phase = CONTEND
-        if s.busy_until <= now and free:   # idle, not yet for DIFS: send then, unless it turns busy
+        if busy <= now and free:      # idle, not yet for DIFS: send then, unless it turns busy
             s.backoff, s.drawn = 0, False
         else:                         # busy (or ns-2 mode): backoff procedure
             s.backoff, s.drawn = self._draw(s.cw), True
@@ -436,10 +448,17 @@ class DCF:
                 e[1] = False
         if s.counting and s.expiry > start + EPS:
             self._pause(s, start)
+        cca = self.cca_time
         for j, d, decodable in s.neighbours:
             a = start + d
-            if j.counting and j.expiry > a + EPS:   # a backoff ending before the frame arrives still fires
-                self._pause(j, a)
+            if cca:
+                if j.busy_until <= a and a + cca > j.unsensed_until:  # arrives on an idle medium: sensed at a + cca
+                    j.busy_before, j.unsensed_until = j.busy_until, a + cca
+                a_sensed = a + cca
+            else:
+                a_sensed = a
+            if j.counting and j.expiry > a_sensed + EPS:   # a backoff ending before the frame is sensed still fires
+                self._pause(j, a_sensed)
             b = end + d
             ok = decodable and not (j.tx_end > a and j.tx_start < b)
             rx = j.rx

@@ -122,7 +122,8 @@ class Net {
       m->TraceConnectWithoutContext("MacTxDrop", MakeCallback(&Net::TcDropped, this));  // refused by the full MAC queue
       d->GetPhy()->GetState()->TraceConnectWithoutContext("State", MakeCallback(&Net::PhyState, this));
       // with no queue disc, a packet that finds the device queue stopped is dropped here (flow control)
-      nodes.Get(i)->GetObject<TrafficControlLayer>()->TraceConnectWithoutContext("Drop", MakeCallback(&Net::TcDropped, this));
+      if (!nodes.Get(i)->GetObject<TrafficControlLayer>()->TraceConnectWithoutContext("TcDrop", MakeCallback(&Net::TcDropped, this)))
+        NS_FATAL_ERROR("no TrafficControlLayer::TcDrop trace source");
       Ptr<Ipv4L3Protocol> ip = nodes.Get(i)->GetObject<Ipv4L3Protocol>();
       ip->TraceConnectWithoutContext("Drop", MakeCallback(&Net::IpDropped, this));
     }

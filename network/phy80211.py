@@ -19,6 +19,11 @@ from dataclasses import dataclass
 SLOT = 20e-6            # aSlotTime [s]
 SIFS = 10e-6            # aSIFSTime [s]
 DIFS = SIFS + 2 * SLOT  # 50 µs
+# aCCATime: how long a DSSS receiver takes to tell the medium busy (IEEE Std 802.11-2016 §16,
+# DSSS PHY characteristics: ≤ 15 µs, within aSlotTime = aCCATime + aRxTxTurnaroundTime +
+# aAirPropagationTime + aMACProcessingDelay, §10.3.7); stations that decide to send within it
+# of each other's start collide
+CCA_TIME = 15e-6
 PREAMBLE_BITS = 144     # long PLCP preamble
 PLCP_HEADER_BITS = 48
 PLCP_RATE = 1e6         # PLCP preamble and header always at 1 Mbit/s

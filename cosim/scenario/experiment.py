@@ -269,7 +269,9 @@ class DCFOptions(Strict):
     for MAC frames above it. Retry limits count transmissions (the standard's and ns-2's
     semantics): 7 means at most 7 attempts. ``immediate_access``: a packet reaching an idle
     station on a medium idle for DIFS goes at once (the standard); false backs off every
-    packet, as ns-2.35 does.
+    packet, as ns-2.35 does. ``cca_time`` [s]: how long after a frame arrives a node senses it
+    (0: at once; 15e-6 is the DSSS aCCATime, under which stations that decide to send within
+    it of each other collide, as on ns-3).
     """
 
     cw_min: Annotated[int, Field(ge=1, le=1023)] = 31
@@ -279,6 +281,7 @@ class DCFOptions(Strict):
     rts_threshold: Annotated[int, Field(ge=0)] | None = None
     basic_rate: PositiveFloat = 1e6
     immediate_access: bool = True
+    cca_time: Annotated[float, Field(ge=0, lt=20e-6, allow_inf_nan=False)] = 0.0
 
     @model_validator(mode="after")
     def _cw_order(self) -> "DCFOptions":

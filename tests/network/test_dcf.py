@@ -13,7 +13,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 from network.analysis import bianchi, bianchi_tau, md1_wait, mg1_wait, single_station_throughput
 from network.dcf import DCF
 from network.links import CHANNEL_LOSS, DROP_REASONS, RETRY_LIMIT, Bernoulli
-from network.phy80211 import DIFS, SIFS, SLOT, Timing
+from network.phy80211 import CCA_TIME, DIFS, SIFS, SLOT, Timing
 from network.simulator import Network
 from network.topology import Topology, TopologyError, propagation_delay, random_positions
 
@@ -221,6 +221,33 @@ def test_without_immediate_access_a_lone_packet_is_backed_off_like_ns2():
         assert k == pytest.approx(round(k), abs=1e-6) and 0 <= round(k) <= 31
         ks.add(round(k))
     assert len(ks) > 10
+
+
+@pytest.mark.parametrize("cca_time", [0.0, CCA_TIME])
+def test_packets_reaching_an_idle_medium_together_collide_only_within_the_cca_time(cca_time):
+    """Two co-located stations whose packets arrive at the same instant on an idle medium:
+    sensed at once (cca_time 0), the second defers and both frames succeed; with the DSSS
+    aCCATime neither can tell the other's frame in time, both send at t0 and collide."""
+    topo = Topology({"a": (0.0, 0.0), "b": (0.0, 0.0), "c": (100.0, 0.0)}, 250, 250)
+    net = Network(topo, mac_options={"trace": True, "cca_time": cca_time}, rng=np.random.default_rng(3))
+    fa, fb = net.add_flow("fa", "a", "c"), net.add_flow("fb", "b", "c")
+    t0 = 0.25
+    net.sim.schedule(t0, net.send, fa, SIZE)
+    net.sim.schedule(t0, net.send, fb, SIZE)
+    net.run(1.0)
+    starts = sorted(f[0] for f in net.mac.frames if f[2] == "DATA")
+    assert fa.stats.delays.count == fb.stats.delays.count == 1  # both delivered in the end (retries)
+    if cca_time:
+        assert starts[:2] == [t0, t0] and net.mac.collisions == 2
+    else:
+        assert starts[0] == t0 and starts[1] > t0 and net.mac.collisions == 0
+    # a frame that started more than the cca_time earlier is sensed: the second waits
+    net = Network(topo, mac_options={"trace": True, "cca_time": cca_time}, rng=np.random.default_rng(3))
+    fa, fb = net.add_flow("fa", "a", "c"), net.add_flow("fb", "b", "c")
+    net.sim.schedule(t0, net.send, fa, SIZE)
+    net.sim.schedule(t0 + 1.5 * CCA_TIME, net.send, fb, SIZE)
+    net.run(1.0)
+    assert net.mac.collisions == 0
 
 
 def test_single_saturated_station_matches_difs_backoff_data_sifs_ack():

@@ -126,3 +126,19 @@ def test_an_ns3_experiment_is_checked_like_a_packet_one():
         load_experiment(EXPERIMENT, ["network.kind=ns3"])  # single_hop schedules by max-weight
     with pytest.raises(ConfigError, match="adaptive sampling needs"):
         load_experiment(EXPERIMENT, ["network.kind=ns3", "network.mac=dcf"])  # no prices over ns-3 yet
+
+
+@needs_ns3
+def test_the_cca_window_brings_the_aligned_delays_to_ns3s(rows):
+    """Every loop samples at the same instants: without the CCA window our stations sense
+    each other's frame the instant it starts and queue behind it (delays ~19 % below
+    ns-3's); with the DSSS aCCATime those deciding together collide, as on ns-3."""
+    from cosim.federates.packet_network import network_study
+
+    python, ns3 = rows
+    exp, _ = load_experiment(EXPERIMENT, ["network.mac=dcf", "network.dcf.cca_time=15e-6"])
+    with_cca = network_study(exp, PERIODS, 20.0)
+    for a, c, b in zip(python, with_cca, ns3):
+        assert abs(a["delay_mean"] / b["delay_mean"] - 1) > 0.15, (a["delay_mean"], b["delay_mean"])
+        assert c["delay_mean"] == pytest.approx(b["delay_mean"], rel=0.10), (c["delay_mean"], b["delay_mean"])
+        assert c["loss"] == 0.0

@@ -137,6 +137,7 @@ class Ns3Federate(NetworkFederate):
         self.net = ns3_network(experiment, experiment.seed)
         self.packet_size = spec.packet_size
         self._flows: dict[int, Flow] = {}      # by ns-3 flow index
+        self._ns3_flow: dict[int, object] = {}  # ns-3's flow, by Flow.index
         self._packets: dict[int, Packet] = {}  # in ns-3, by the id ns-3 carries
         self._id = 0
 
@@ -145,7 +146,7 @@ class Ns3Federate(NetworkFederate):
         ns3_flow = self.net.add_flow(name, self.topology.route(src, dst, self.routes.get(name)))
         flow.path = ns3_flow.path
         self._flows[ns3_flow.index] = flow
-        flow.ns3_index = ns3_flow.index
+        self._ns3_flow[flow.index] = ns3_flow
         return flow
 
     def next_event_time(self) -> Time | None:
@@ -161,7 +162,7 @@ class Ns3Federate(NetworkFederate):
         self._packets[self._id] = packet
         if self.on_packet is not None:
             self.on_packet("send", time[0], packet.flow.name, packet.seq, 0.0, "", "")
-        self.net.send_at(time[0], self.net.flows[packet.flow.ns3_index], self._id, self.packet_size)
+        self.net.send_at(time[0], self._ns3_flow[packet.flow.index], self._id, self.packet_size)
 
     def time_advance_grant(self, time: Time) -> None:
         while True:

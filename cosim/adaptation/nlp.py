@@ -14,15 +14,10 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from typing import TYPE_CHECKING
-
 import numpy as np
 from scipy.optimize import linprog, minimize, nnls
 
 from cosim.adaptation.network_model import NetworkModel, QueueDelay
-
-if TYPE_CHECKING:
-    from cosim.adaptation.optimization import Solution
 
 # ---------------------------------------------------------------------------- the NLPs (scaled)
 _ACTIVE = 1e-5      # a scaled constraint within this of 0 counts as active in the KKT fit
@@ -217,7 +212,8 @@ def _start(nlp: _NLP, s, a_s, tau_s):
     return np.concatenate([x, s[:nlp.nS], a_s + theta * a_x])
 
 
-def _from_solution(nlp: _NLP, sol: Solution, sets):
+def _from_solution(nlp: _NLP, sol, sets):
+    """The scaled start v of an earlier :class:`cosim.adaptation.optimization.Solution` on ``sets``."""
     idx = {I: k for k, I in enumerate(sets)}
     a = np.zeros(nlp.K)
     for I, w in sol.alpha.items():

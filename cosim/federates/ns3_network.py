@@ -18,7 +18,7 @@ import numpy as np
 from cosim.errors import ConfigError
 from cosim.federates.network_federate import Flow, NetworkFederate, Packet, PacketHook
 from cosim.federates.rti import RTI, Time
-from cosim.scenario.experiment import Experiment
+from cosim.scenario.experiment import PACKET_LEVEL, Experiment
 from cosim.scenario.network_checks import build_topology, check_nodes, positions
 
 EXTRA = "ns-3 is not installed: pip install -e '.[ns3]' (PyPI ns3 3.44)"
@@ -27,7 +27,7 @@ EXTRA = "ns-3 is not installed: pip install -e '.[ns3]' (PyPI ns3 3.44)"
 def ns3_network(experiment: Experiment, seed: int):
     """An :class:`network.ns3.Ns3Network` of the experiment; ConfigError where it does not fit."""
     spec = experiment.network
-    if spec.kind not in ("packet", "ns3") or spec.mac != "dcf":
+    if spec.kind not in PACKET_LEVEL or spec.mac != "dcf":
         raise ConfigError("network: the ns-3 backend runs kind: packet with mac: dcf (802.11b DCF)")
     if spec.cs_range != spec.tx_range:
         raise ConfigError(f"network.cs_range: {spec.cs_range:g} m; the ns-3 backend models cs_range = tx_range only")

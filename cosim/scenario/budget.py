@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from cosim.errors import ConfigError
+from cosim.scenario.experiment import PACKET_LEVEL
 
 MAX_WALL = 24 * 3600.0      # s of estimated wall time
 MAX_MEMORY = 16e9           # bytes of estimated peak memory
@@ -144,7 +145,7 @@ def _hops(spec, experiment) -> list[tuple[float, float]]:
     """Per loop, the hops of its sensor and control flows: the route given, else the
     straight-line distance over tx_range (at least 1; a lower bound of the shortest path)."""
     loops = experiment.loops
-    if spec.kind not in ("packet", "ns3"):
+    if spec.kind not in PACKET_LEVEL:
         return [(0.0, 0.0)] * len(loops)
     t, r = spec.topology, spec.tx_range
     pos = None
@@ -181,7 +182,7 @@ def estimate(experiment) -> Estimate:
     spec = experiment.network
     duration = experiment.duration
     est = Estimate(loops=len(experiment.loops))
-    if spec.kind in ("packet", "ns3"):
+    if spec.kind in PACKET_LEVEL:
         topology_estimate(spec, est)
     hops = _hops(spec, experiment)
     adaptive = False

@@ -347,6 +347,7 @@ class Ns3Network(PacketNetwork):
 
 
 Network = Annotated[Union[IdealNetwork, FixedNetwork, PacketNetwork, Ns3Network], Field(discriminator="kind")]
+PACKET_LEVEL = ("packet", "ns3")  # the kinds with a topology, routes and a MAC: one network, two simulators
 
 
 class Trace(Strict):

@@ -6,7 +6,6 @@ network simulator's assembly) so that the experiment's semantic checks need no s
 from __future__ import annotations
 
 import difflib
-from typing import TYPE_CHECKING
 
 import networkx as nx
 
@@ -14,9 +13,7 @@ from network import topology as topo
 from network.topology import Topology, TopologyError
 
 from cosim.errors import ConfigError
-
-if TYPE_CHECKING:  # annotations only: the schema imports this module, not the other way round
-    from cosim.scenario.experiment import Experiment, PacketNetwork
+from cosim.scenario.experiment import PACKET_LEVEL, Experiment, PacketNetwork
 
 
 def positions(spec: PacketNetwork) -> dict[str, tuple[float, float]]:
@@ -84,7 +81,7 @@ def name_problem(experiment: Experiment):
     """The first loop endpoint or route naming a node or flow that does not exist, as
     (field path, message, path of the YAML line) — or None. Needs no geometry."""
     spec = experiment.network
-    if spec.kind not in ("packet", "ns3"):
+    if spec.kind not in PACKET_LEVEL:
         return None
     problem = _endpoint_problem(experiment)
     if problem is not None:
@@ -122,7 +119,7 @@ def network_problem(experiment: Experiment, topology: Topology | None = None):
     other node (any of an explicit topology, or one a loop uses), a route over a missing
     link, a plant and controller that are not connected. Builds the topology if not given."""
     spec = experiment.network
-    if spec.kind not in ("packet", "ns3"):
+    if spec.kind not in PACKET_LEVEL:
         return None
     problem = name_problem(experiment)
     if problem is not None:

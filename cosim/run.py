@@ -25,7 +25,7 @@ import yaml
 from network import FixedChannel, IdealChannel
 
 from cosim.errors import CosimError, SimulationError
-from cosim.scenario.experiment import Experiment
+from cosim.scenario.experiment import PACKET_LEVEL, Experiment
 from cosim.fmu.instance import FMUModel
 from cosim.adaptation.cross_layer import AdaptiveSampling, CrossLayerFederate, LoopState
 from cosim.federates.loop import ControllerNode, LoopRecord, PlantNode, WaveControllerNode, WavePlantNode, _Port, _ProbePort
@@ -142,7 +142,7 @@ def build(experiment: Experiment, pairs: list[tuple[FMUModel, FMUModel]], trace:
     records = []
     adaptive = []
     for i, (loop, ((plant_model, plant_ep), (controller_model, controller_ep))) in enumerate(zip(experiment.loops, pairs)):
-        if net.kind == "packet" and network_from is None:
+        if net.kind in PACKET_LEVEL and network_from is None:
             sensor, control = add_loop_flows(network, experiment, i)
         else:
             plant_node = loop.plant.node or f"{loop.name}.plant"

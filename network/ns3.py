@@ -40,6 +40,7 @@ _GLUE = r"""
 #include "ns3/default-simulator-impl.h"
 #include <algorithm>
 #include <limits>
+#include <map>
 #include <string>
 #include <unordered_map>
 #include <vector>
@@ -60,7 +61,22 @@ inline double NextEventTime() {  // [s]; +inf when nothing is scheduled
   return Time(events->PeekNext().key.m_ts).GetSeconds();
 }
 
-struct Fate { int flow; int seq; double sent; double at; int reason; };  // reason: -1 delivered, 0 queue full, 1 retry limit, 2 no route
+// reason: -1 delivered, 0 queue full, 1 retry limit, 2 no route; price, first: the header's
+// sum of the hops' prices, and the first hop's part of it
+struct Fate { int flow; int seq; double sent; double at; int reason; double price; double first; };
+// a packet in the network: its fate so far, its source's delay price μ_f, the hop it is on
+struct InFlight { Fate fate; double mu; uint32_t hop; };
+struct Queued { int link; double offered; };  // a packet at a node, waiting or in the MAC's service
+// what a link's interface queue measures for the cross-layer algorithm, as network.links.Link
+struct LinkCounters {
+  uint64_t sent = 0, delivered = 0, dropped[3] = {0, 0, 0};
+  double delaySum = 0.0, serviceTime = 0.0, price = 0.0;
+  std::vector<double> muSeen;  // newest μ_f seen per flow (NaN: none yet)
+};
+
+inline void Connect(Ptr<Object> o, const char* source, const CallbackBase& cb) {
+  if (!o->TraceConnectWithoutContext(source, cb)) NS_FATAL_ERROR("no trace source " << source);
+}
 
 class Net {
  public:
@@ -69,12 +85,16 @@ class Net {
   Ipv4InterfaceContainer ifaces;
   std::vector<Ptr<Socket>> tx;
   std::vector<Ptr<Socket>> rx;
-  std::unordered_map<uint64_t, Fate> inflight;  // by packet uid
+  std::vector<std::vector<uint32_t>> paths;  // per flow, its nodes, source first
+  std::unordered_map<uint64_t, InFlight> inflight;  // by packet uid
   std::vector<Fate> fates;
+  std::vector<LinkCounters> links;
+  std::map<std::pair<uint32_t, uint32_t>, int> linkOf;
+  std::vector<std::unordered_map<uint64_t, Queued>> queued;  // per node, by packet uid
+  std::vector<double> freeSince;  // per node: when its MAC's last packet left service
   std::vector<std::pair<double, double>> air;   // PHY TX intervals of every node
   uint16_t port = 9000;
   bool haltOnFate = false;  // RunAhead: stop right after the event that settled a packet
-  size_t settled = 0;
 
   void Build(const std::vector<double>& xs, const std::vector<double>& ys, double range, const std::string& rate,
              const std::string& basic, uint32_t queue, uint32_t cwMin, uint32_t cwMax, uint32_t ssrc, uint32_t slrc,
@@ -82,6 +102,8 @@ class Net {
     RngSeedManager::SetSeed(1);
     RngSeedManager::SetRun(run);
     nodes.Create(xs.size());
+    queued.resize(xs.size());
+    freeSince.assign(xs.size(), 0.0);
     WifiHelper wifi;
     wifi.SetStandard(WIFI_STANDARD_80211b);
     wifi.SetRemoteStationManager("ns3::ConstantRateWifiManager", "DataMode", StringValue(rate), "ControlMode", StringValue(basic),
@@ -117,15 +139,15 @@ class Net {
       Ptr<WifiMacQueue> q = txop->GetWifiMacQueue();
       q->SetMaxSize(QueueSize(std::to_string(queue) + "p"));
       q->SetMaxDelay(Seconds(1e9));
-      q->TraceConnectWithoutContext("DropBeforeEnqueue", MakeCallback(&Net::QueueDropped, this));
-      m->TraceConnectWithoutContext("DroppedMpdu", MakeCallback(&Net::MacDropped, this));
-      m->TraceConnectWithoutContext("MacTxDrop", MakeCallback(&Net::TcDropped, this));  // refused by the full MAC queue
-      d->GetPhy()->GetState()->TraceConnectWithoutContext("State", MakeCallback(&Net::PhyState, this));
+      Connect(q, "DropBeforeEnqueue", MakeCallback(&Net::QueueDropped, this).Bind(i));
+      Connect(m, "DroppedMpdu", MakeCallback(&Net::MacDropped, this).Bind(i));
+      Connect(m, "AckedMpdu", MakeCallback(&Net::HopAcked, this).Bind(i));
+      Connect(m, "MacRx", MakeCallback(&Net::HopReceived, this).Bind(i));
+      Connect(m, "MacTxDrop", MakeCallback(&Net::TcDropped, this).Bind(i));  // refused by the full MAC queue
+      Connect(d->GetPhy()->GetState(), "State", MakeCallback(&Net::PhyState, this));
       // with no queue disc, a packet that finds the device queue stopped is dropped here (flow control)
-      if (!nodes.Get(i)->GetObject<TrafficControlLayer>()->TraceConnectWithoutContext("TcDrop", MakeCallback(&Net::TcDropped, this)))
-        NS_FATAL_ERROR("no TrafficControlLayer::TcDrop trace source");
-      Ptr<Ipv4L3Protocol> ip = nodes.Get(i)->GetObject<Ipv4L3Protocol>();
-      ip->TraceConnectWithoutContext("Drop", MakeCallback(&Net::IpDropped, this));
+      Connect(nodes.Get(i)->GetObject<TrafficControlLayer>(), "TcDrop", MakeCallback(&Net::TcDropped, this).Bind(i));
+      Connect(nodes.Get(i)->GetObject<Ipv4L3Protocol>(), "Drop", MakeCallback(&Net::IpDropped, this).Bind(i));
     }
     NeighborCacheHelper neighbours;
     neighbours.PopulateNeighborCache();
@@ -138,8 +160,20 @@ class Net {
     routing->AddHostRouteTo(ifaces.GetAddress(dst), ifaces.GetAddress(next), 1);
   }
 
-  int AddFlow(uint32_t src, uint32_t dst) {
+  int Link(uint32_t src, uint32_t dst) {  // the link src → dst, counted from now on
+    auto key = std::make_pair(src, dst);
+    auto it = linkOf.find(key);
+    if (it != linkOf.end()) return it->second;
+    links.emplace_back();
+    return linkOf[key] = links.size() - 1;
+  }
+
+  int AddFlow(const std::vector<uint32_t>& path) {
     int flow = tx.size();
+    uint32_t src = path.front(), dst = path.back();
+    for (size_t h = 0; h + 1 < path.size(); ++h) Link(path[h], path[h + 1]);
+    paths.push_back(path);
+    for (auto& l : links) l.muSeen.resize(paths.size(), std::numeric_limits<double>::quiet_NaN());
     uint16_t p = port++;
     Ptr<Socket> r = Socket::CreateSocket(nodes.Get(dst), UdpSocketFactory::GetTypeId());
     r->Bind(InetSocketAddress(Ipv4Address::GetAny(), p));
@@ -151,28 +185,66 @@ class Net {
     return flow;
   }
 
-  void Send(int flow, int seq, uint32_t bytes) {
+  void SetPrice(int link, double price) { links[link].price = price; }
+
+  void Send(int flow, int seq, uint32_t bytes, double mu) {
     Ptr<Packet> p = Create<Packet>(bytes);
     double now = Simulator::Now().GetSeconds();
-    inflight[p->GetUid()] = Fate{flow, seq, now, now, -1};
-    if (tx[flow]->Send(p) < 0) Settle(p->GetUid(), 0);  // refused at the socket: the queue below is full
+    uint64_t uid = p->GetUid();
+    inflight[uid] = InFlight{Fate{flow, seq, now, now, -1, 0.0, 0.0}, mu, 0};
+    Offer(uid, paths[flow][0]);
+    if (tx[flow]->Send(p) < 0) Leave(uid, paths[flow][0], 0);  // refused at the socket: the queue below is full
   }
 
   void SendPeriodic(int flow, double start, double period, double until, uint32_t bytes, int seq0) {
     int k = 0;
     for (double t = start; t < until; t = start + (++k) * period)
-      Simulator::Schedule(Seconds(t) - Simulator::Now(), &Net::Send, this, flow, seq0 + k, bytes);
+      Simulator::Schedule(Seconds(t) - Simulator::Now(), &Net::Send, this, flow, seq0 + k, bytes, 0.0);
   }
 
-  void SendAt(double t, int flow, int seq, uint32_t bytes) {  // now if t is within the 1 ns RunAhead may have gone past
+  void SendAt(double t, int flow, int seq, uint32_t bytes, double mu) {  // now if t is within the 1 ns RunAhead may have gone past
     Time delay = Seconds(t) - Simulator::Now();
-    Simulator::Schedule(delay.IsNegative() ? Seconds(0) : delay, &Net::Send, this, flow, seq, bytes);
+    Simulator::Schedule(delay.IsNegative() ? Seconds(0) : delay, &Net::Send, this, flow, seq, bytes, mu);
+  }
+
+  // the packet reaches the interface queue of `node` (its source, or a relay that received
+  // it): the link towards the next node on its path counts it and reads μ_f in its header
+  void Offer(uint64_t uid, uint32_t node) {
+    InFlight& f = inflight[uid];
+    int link = linkOf[std::make_pair(node, paths[f.fate.flow][f.hop + 1])];
+    LinkCounters& l = links[link];
+    l.sent++;
+    l.muSeen[f.fate.flow] = f.mu;
+    queued[node][uid] = Queued{link, Simulator::Now().GetSeconds()};
+  }
+
+  // the packet leaves `node`'s queue: served (acknowledged, or given up after retries: the
+  // MAC service time from the head of its FIFO to now counts) or not (refused, no route);
+  // `reason` ≥ 0 settles its fate as dropped there
+  void Leave(uint64_t uid, uint32_t node, int reason, bool served = false) {
+    auto it = queued[node].find(uid);
+    if (it == queued[node].end()) return;
+    LinkCounters& l = links[it->second.link];
+    double now = Simulator::Now().GetSeconds();
+    if (served) {
+      l.serviceTime += now - std::max(it->second.offered, freeSince[node]);
+      freeSince[node] = now;
+    }
+    if (reason >= 0) {
+      auto f = inflight.find(uid);
+      // a frame the next node received (its ACK lost) is not dropped: it goes on from there
+      if (f != inflight.end() && paths[f->second.fate.flow][f->second.hop] == node) {
+        l.dropped[reason]++;
+        Settle(uid, reason);
+      }
+    }
+    queued[node].erase(it);
   }
 
   void Settle(uint64_t uid, int reason) {
     auto it = inflight.find(uid);
     if (it == inflight.end()) return;
-    Fate f = it->second;
+    Fate f = it->second.fate;
     f.at = Simulator::Now().GetSeconds();
     f.reason = reason;
     fates.push_back(f);
@@ -185,15 +257,37 @@ class Net {
     while ((p = socket->Recv())) Settle(p->GetUid(), -1);
   }
 
-  void MacDropped(WifiMacDropReason reason, Ptr<const WifiMpdu> mpdu) {
-    Settle(mpdu->GetPacket()->GetUid(), reason == WIFI_MAC_DROP_FAILED_ENQUEUE ? 0 : 1);
+  // `node`'s MAC passes a frame up: the hop to it is done — the link counts the delivery and
+  // its delay, and stamps its price into the header as the frame goes through
+  void HopReceived(uint32_t node, Ptr<const Packet> p) {
+    auto it = inflight.find(p->GetUid());
+    if (it == inflight.end()) return;
+    InFlight& f = it->second;
+    const std::vector<uint32_t>& path = paths[f.fate.flow];
+    if (f.hop + 1 >= path.size() || path[f.hop + 1] != node) return;
+    uint32_t from = path[f.hop];
+    auto q = queued[from].find(p->GetUid());
+    LinkCounters& l = links[linkOf[std::make_pair(from, node)]];
+    l.delivered++;
+    if (q != queued[from].end()) l.delaySum += Simulator::Now().GetSeconds() - q->second.offered;
+    f.fate.price += l.price;
+    if (f.hop == 0) f.fate.first = l.price;
+    f.hop++;
+    if (node != path.back()) Offer(p->GetUid(), node);
   }
 
-  void QueueDropped(Ptr<const WifiMpdu> mpdu) { Settle(mpdu->GetPacket()->GetUid(), 0); }
-  void TcDropped(Ptr<const Packet> p) { Settle(p->GetUid(), 0); }
+  void HopAcked(uint32_t node, Ptr<const WifiMpdu> mpdu) { Leave(mpdu->GetPacket()->GetUid(), node, -1, true); }
 
-  void IpDropped(const Ipv4Header&, Ptr<const Packet> p, Ipv4L3Protocol::DropReason reason, Ptr<Ipv4>, uint32_t) {
-    Settle(p->GetUid(), reason == Ipv4L3Protocol::DROP_NO_ROUTE ? 2 : 0);
+  void MacDropped(uint32_t node, WifiMacDropReason reason, Ptr<const WifiMpdu> mpdu) {
+    bool refused = reason == WIFI_MAC_DROP_FAILED_ENQUEUE;
+    Leave(mpdu->GetPacket()->GetUid(), node, refused ? 0 : 1, !refused);
+  }
+
+  void QueueDropped(uint32_t node, Ptr<const WifiMpdu> mpdu) { Leave(mpdu->GetPacket()->GetUid(), node, 0); }
+  void TcDropped(uint32_t node, Ptr<const Packet> p) { Leave(p->GetUid(), node, 0); }
+
+  void IpDropped(uint32_t node, const Ipv4Header&, Ptr<const Packet> p, Ipv4L3Protocol::DropReason reason, Ptr<Ipv4>, uint32_t) {
+    Leave(p->GetUid(), node, reason == Ipv4L3Protocol::DROP_NO_ROUTE ? 2 : 0);
   }
 
   void PhyState(Time start, Time duration, WifiPhyState state) {
@@ -210,13 +304,6 @@ class Net {
       end = b;
     }
     return total;
-  }
-
-  uint32_t Queued() {
-    uint32_t n = 0;
-    for (uint32_t i = 0; i < devices.GetN(); ++i)
-      n += DynamicCast<WifiNetDevice>(devices.Get(i))->GetMac()->GetTxop()->GetWifiMacQueue()->GetNPackets();
-    return n;
   }
 
   void RunUntil(double t) {
@@ -259,11 +346,65 @@ def load():
     return _loaded
 
 
+class Ns3Link:
+    """A hop src → dst of the ns-3 network: what its interface queue measures, read from the
+    C++ counters when asked (the fields of :class:`network.links.Link` the cross-layer
+    algorithm reads), and the price ``price`` it stamps into the headers of the frames it
+    carries (written through to ns-3)."""
+
+    def __init__(self, net, index: int, src: str, dst: str, flows: list["Ns3Flow"]) -> None:
+        self._net, self.index, self.src, self.dst = net, index, src, dst
+        self._flows = flows
+        self.nu = 0.0  # its congestion price ν_l (what a max-weight MAC would weigh; DCF does not)
+
+    @property
+    def name(self) -> str:
+        return f"{self.src}->{self.dst}"
+
+    @property
+    def stats(self) -> "_HopStats":
+        c = self._net.links[self.index]
+        return _HopStats(int(c.sent), int(c.delivered), float(c.delaySum),
+                         {r: int(c.dropped[i]) for i, r in enumerate((QUEUE_FULL, RETRY_LIMIT, NO_ROUTE)) if c.dropped[i]})
+
+    @property
+    def service_time(self) -> float:
+        """Σ MAC service time (head of the node's FIFO → ACK, or → given up) of the packets
+        that left service."""
+        return float(self._net.links[self.index].serviceTime)
+
+    @property
+    def mu_seen(self) -> dict[int, float]:
+        """The newest delay price μ_f read in a header, per flow that crossed the link."""
+        mu = self._net.links[self.index].muSeen
+        return {f.index: float(mu[f.index]) for f in self._flows if f.index < mu.size() and not math.isnan(mu[f.index])}
+
+    @property
+    def price(self) -> float:
+        return float(self._net.links[self.index].price)
+
+    @price.setter
+    def price(self, value: float) -> None:
+        self._net.SetPrice(self.index, float(value))
+
+    def __repr__(self) -> str:
+        return f"Ns3Link({self.name})"
+
+
+@dataclass
+class _HopStats:
+    sent: int
+    delivered: int
+    delay_sum: float
+    dropped: dict[str, int]
+
+
 @dataclass
 class Ns3Flow:
     name: str
     index: int
     path: list[str]
+    route: list[Ns3Link]
 
 
 class Ns3Network:
@@ -281,12 +422,15 @@ class Ns3Network:
         self.names = list(positions)
         self.index = {n: i for i, n in enumerate(self.names)}
         vec = cppyy.gbl.std.vector["double"]
+        self._path_vec = cppyy.gbl.std.vector["uint32_t"]
         self.net = glue.Net()
         # RtsCtsThreshold: frames above it use RTS/CTS; None: never (the largest 802.11 MPDU is below 4692)
         self.net.Build(vec([float(positions[n][0]) for n in self.names]), vec([float(positions[n][1]) for n in self.names]),
                        float(tx_range), _RATES[data_rate], _RATES[basic_rate], queue_limit, cw_min, cw_max,
                        short_retry_limit, long_retry_limit, 4692 if rts_threshold is None else rts_threshold, seed)
         self.flows: list[Ns3Flow] = []
+        self.links: dict[tuple[str, str], Ns3Link] = {}
+        self.link_list: list[Ns3Link] = []
         self._routes: set[tuple[int, int]] = set()
 
     def add_flow(self, name: str, path: list[str]) -> Ns3Flow:
@@ -297,7 +441,15 @@ class Ns3Network:
             if nxt != dst and (here, dst) not in self._routes:
                 self.net.Route(here, dst, nxt)
                 self._routes.add((here, dst))
-        flow = Ns3Flow(name, int(self.net.AddFlow(idx[0], dst)), list(path))
+        index = int(self.net.AddFlow(self._path_vec(idx)))
+        route = []
+        for a, b in zip(path[:-1], path[1:]):
+            if (a, b) not in self.links:
+                link = Ns3Link(self.net, int(self.net.Link(self.index[a], self.index[b])), a, b, self.flows)
+                self.links[(a, b)] = link
+                self.link_list.append(link)
+            route.append(self.links[(a, b)])
+        flow = Ns3Flow(name, index, list(path), route)
         self.flows.append(flow)
         return flow
 
@@ -305,8 +457,9 @@ class Ns3Network:
         """Packets of ``size`` bytes (the MAC payload) at start + k·period < until."""
         self.net.SendPeriodic(flow.index, start, period, until, self._datagram(size), seq0)
 
-    def send_at(self, t: float, flow: Ns3Flow, seq: int, size: int) -> None:
-        self.net.SendAt(t, flow.index, seq, self._datagram(size))
+    def send_at(self, t: float, flow: Ns3Flow, seq: int, size: int, mu: float = 0.0) -> None:
+        """A packet at ``t`` whose header carries the source's delay price ``mu``."""
+        self.net.SendAt(t, flow.index, seq, self._datagram(size), float(mu))
 
     @staticmethod
     def _datagram(size: int) -> int:
@@ -331,11 +484,12 @@ class Ns3Network:
 
         return float(cppyy.gbl.ns3.Simulator.Now().GetSeconds())
 
-    def fates(self) -> list[tuple[int, int, float, float, str | None]]:
-        """(flow, seq, sent, at, drop reason or None) of every packet whose fate is known."""
-        return [(f.flow, f.seq, f.sent, f.at, _REASONS[f.reason]) for f in self.net.fates]
+    def fates(self) -> list[tuple[int, int, float, float, str | None, float, float]]:
+        """(flow, seq, sent, at, drop reason or None, header price, its first hop's part) of
+        every packet whose fate is known."""
+        return [(f.flow, f.seq, f.sent, f.at, _REASONS[f.reason], f.price, f.first) for f in self.net.fates]
 
-    def take_fates(self) -> list[tuple[int, int, float, float, str | None]]:
+    def take_fates(self) -> list[tuple[int, int, float, float, str | None, float, float]]:
         """:meth:`fates` since the last call, forgotten here (bounded memory over a long run)."""
         out = self.fates()
         self.net.fates.clear()

@@ -91,7 +91,8 @@ class NetworkFederate:
         self.flows: list[Flow] = []
         self.on_packet = on_packet
 
-    def add_flow(self, name: str, loop: str, src: str, dst: str) -> Flow:
+    def add_flow(self, name: str, loop: str, src: str, dst: str, via: list[str] | None = None) -> Flow:
+        """A flow from ``src`` to ``dst`` (``via``: its route, where the network has routes)."""
         flow = Flow(len(self.flows), name, loop, src, dst, path=[src, dst])
         self.flows.append(flow)
         return flow
@@ -178,7 +179,67 @@ class ChannelFederate(InFlightFederate):
         self._arrives(packet, arrival, self._seq, time)
 
 
-class PacketFederate(NetworkFederate):
+class HeaderFederate(NetworkFederate):
+    """A packet network whose headers carry the cross-layer algorithm's fields: a hop's
+    price added as the frame goes through (the network does that), the source's μ_f and
+    D_f, and what a node echoes about the reverse flow — and, at each destination, what it
+    measures of its flow (:meth:`measure_delays`). The Python network and ns-3 share it."""
+
+    delay_quantile: float | None = None  # the destinations measure this quantile of the delay instead of its mean
+
+    def measure_delays(self, now: float, window: float) -> None:
+        """Each destination's view of its flow over the last ``window`` s, stamped ``now``:
+        d_f, the ``delay_quantile`` of the delays of the packets that arrived in the window
+        (a lost packet — a gap in the sequence numbers — counts as a delay beyond any bound)
+        or, with ``delay_quantile`` None, their mean (eq. 21); and the violation d_f / D_f
+        echoed to the source for its delay price, D_f as the newest header carried it."""
+        q = self.delay_quantile
+        for flow in self.flows:
+            recent = flow.recent_delays
+            while recent and recent[0][0] <= now - window:
+                recent.popleft()
+            if not recent:
+                continue
+            if q is None:
+                finite = [x for _, x in recent if x != math.inf]
+                if not finite:
+                    continue
+                flow.delay_at_dst = sum(finite) / len(finite)
+            else:
+                d = sorted(x for _, x in recent)
+                flow.delay_at_dst = d[min(len(d) - 1, int(math.ceil(q * len(d))) - 1)]  # the empirical q-quantile
+            flow.violation_at_dst = flow.delay_at_dst / flow.deadline_at_dst
+            flow.violation_time = now
+
+    def _stamp_echo(self, packet: Packet) -> None:
+        """The sending node is the reverse flow's destination: it echoes what it saw there
+        (the path price beyond the first hop, which the source knows itself, and the
+        measured delay violation with its time stamp)."""
+        reverse = packet.flow.reverse
+        if reverse is not None and reverse.price_at_dst is not None:
+            packet.echo_price = reverse.price_at_dst - reverse.first_at_dst
+            packet.echo_violation, packet.echo_time = reverse.violation_at_dst, reverse.violation_time
+
+    def _read_headers(self, packet: Packet, now: float, price: float, first_price: float) -> None:
+        """The destination reads a delivered packet: the path price Σν_l (and its first
+        hop's part), its delay (a gap in the sequence numbers: lost packets), D_f, and the
+        echo about the reverse flow for that flow's source."""
+        flow = packet.flow
+        flow.price_at_dst, flow.first_at_dst = price, first_price
+        missing = packet.seq - flow.seq_at_dst - 1
+        if missing > 0:  # lost packets: delays beyond any bound
+            flow.recent_delays.extend([(now, math.inf)] * min(missing, 1000))
+        flow.recent_delays.append((now, now - packet.sent))
+        flow.deadline_at_dst = packet.deadline
+        if packet.seq > flow.seq_at_dst:
+            flow.seq_at_dst = packet.seq
+        reverse = flow.reverse
+        if reverse is not None and packet.echo_price is not None:
+            reverse.price_echoed = packet.echo_price
+            reverse.violation_echoed, reverse.violation_echo_time = packet.echo_violation, packet.echo_time
+
+
+class PacketFederate(HeaderFederate):
     """The packet-level wireless network (:class:`network.Network`) as a federate.
 
     Its next event is the next event of its own kernel; a grant at t runs that kernel
@@ -214,41 +275,10 @@ class PacketFederate(NetworkFederate):
         now = self.rti.now
         return (t, 0) if t > now[0] else now
 
-    delay_quantile: float | None = None  # the destinations measure this quantile of the delay instead of its mean
-
-    def measure_delays(self, now: float, window: float) -> None:
-        """Each destination's view of its flow over the last ``window`` s, stamped ``now``:
-        d_f, the ``delay_quantile`` of the delays of the packets that arrived in the window
-        (a lost packet — a gap in the sequence numbers — counts as a delay beyond any bound)
-        or, with ``delay_quantile`` None, their mean (eq. 21); and the violation d_f / D_f
-        echoed to the source for its delay price, D_f as the newest header carried it."""
-        q = self.delay_quantile
-        for flow in self.flows:
-            recent = flow.recent_delays
-            while recent and recent[0][0] <= now - window:
-                recent.popleft()
-            if not recent:
-                continue
-            if q is None:
-                finite = [x for _, x in recent if x != math.inf]
-                if not finite:
-                    continue
-                flow.delay_at_dst = sum(finite) / len(finite)
-            else:
-                d = sorted(x for _, x in recent)
-                flow.delay_at_dst = d[min(len(d) - 1, int(math.ceil(q * len(d))) - 1)]  # the empirical q-quantile
-            flow.violation_at_dst = flow.delay_at_dst / flow.deadline_at_dst
-            flow.violation_time = now
-
     def receive(self, packet: Packet, time: Time) -> None:
+        packet.flow.sent += 1
+        self._stamp_echo(packet)
         flow = packet.flow
-        flow.sent += 1
-        reverse = flow.reverse
-        if reverse is not None and reverse.price_at_dst is not None:
-            # this node is the reverse flow's destination: echo what it saw (the path price
-            # beyond the first hop, which the source knows itself, and the stamped delay)
-            packet.echo_price = reverse.price_at_dst - reverse.first_at_dst
-            packet.echo_violation, packet.echo_time = reverse.violation_at_dst, reverse.violation_time
         self.network.send(flow.net_flow, self.packet_size, packet, now=time[0], seq=packet.seq, mu=flow.mu)
 
     def time_advance_grant(self, time: Time) -> None:
@@ -263,20 +293,7 @@ class PacketFederate(NetworkFederate):
 
     def _delivered(self, net_packet, now: float) -> None:
         packet = net_packet.payload
-        flow = packet.flow
-        flow.price_at_dst, flow.first_at_dst = net_packet.price, net_packet.first_price
-        delay = now - packet.sent
-        missing = packet.seq - flow.seq_at_dst - 1
-        if missing > 0:  # a gap in the sequence numbers: lost packets, delays beyond any bound
-            flow.recent_delays.extend([(now, math.inf)] * min(missing, 1000))
-        flow.recent_delays.append((now, delay))
-        flow.deadline_at_dst = packet.deadline
-        if packet.seq > flow.seq_at_dst:
-            flow.seq_at_dst = packet.seq
-        reverse = flow.reverse
-        if reverse is not None and packet.echo_price is not None:
-            reverse.price_echoed = packet.echo_price
-            reverse.violation_echoed, reverse.violation_echo_time = packet.echo_violation, packet.echo_time
+        self._read_headers(packet, now, net_packet.price, net_packet.first_price)
         grant = self._grant
         if now != grant[0]:  # run ahead: the grant this event would have had
             grant = (now, 0)

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from cosim.errors import ConfigError
-from cosim.federates.network_federate import Flow, NetworkFederate, Packet, PacketHook
+from cosim.federates.network_federate import Flow, HeaderFederate, Packet, PacketHook
 from cosim.federates.rti import RTI, Time
 from cosim.scenario.experiment import PACKET_LEVEL, Experiment
 from cosim.scenario.network_checks import build_topology, check_nodes, positions
@@ -91,9 +91,9 @@ def ns3_network_study(experiment: Experiment, periods: list[float], duration: fl
             in_network = net.in_network
         finally:
             net.close()
-        delays = np.array([at - sent for _, _, sent, at, reason in fates if reason is None])
+        delays = np.array([at - sent for _, _, sent, at, reason, *_ in fates if reason is None])
         per_flow = {f.index: {"delivered": [], "lost": 0} for f in flows}
-        for index, _, sent, at, reason in fates:
+        for index, _, sent, at, reason, *_ in fates:
             if reason is None:
                 per_flow[index]["delivered"].append(at - sent)
             else:
@@ -118,13 +118,20 @@ def ns3_network_study(experiment: Experiment, periods: list[float], duration: fl
     return rows
 
 
-class Ns3Federate(NetworkFederate):
+class Ns3Federate(HeaderFederate):
     """ns-3 as the RTI's network federate, driven as :class:`~cosim.federates.network_federate.PacketFederate`
     drives the Python network: its request is the time of ns-3's next event; a grant runs
     ns-3 on through every event that would be its next grant anyway (:meth:`RTI.lookahead`),
     halting after each packet whose fate is settled — a delivery goes to the receiving endpoint
     stamped with its arrival (the receiver's request may move, and the lookahead with it), a
-    drop is counted with its reason. A loop's packet enters ns-3 at its sampling instant."""
+    drop is counted with its reason. A loop's packet enters ns-3 at its sampling instant.
+
+    The cross-layer algorithm reads the same counters off ns-3's links (:class:`network.ns3.Ns3Link`:
+    packets offered, hops delivered with their delays, MAC service time, the μ_f in the
+    headers) and sets the prices they stamp; the header a packet carries through ns-3 — the
+    sum of the prices of the hops it went through, μ_f, D_f, the echo — is per-packet state
+    of the glue keyed by ns-3's packet uid, which every copy of the packet along its path
+    keeps: no bytes on the air, as in the Python network."""
 
     kind = "ns3"
 
@@ -134,19 +141,18 @@ class Ns3Federate(NetworkFederate):
         check_routes(experiment)
         self.topology = build_topology(spec)
         self.routes = spec.routes
-        self.net = ns3_network(experiment, experiment.seed)
+        self.network = self.net = ns3_network(experiment, experiment.seed)
         self.packet_size = spec.packet_size
         self._flows: dict[int, Flow] = {}      # by ns-3 flow index
-        self._ns3_flow: dict[int, object] = {}  # ns-3's flow, by Flow.index
         self._packets: dict[int, Packet] = {}  # in ns-3, by the id ns-3 carries
         self._id = 0
 
-    def add_flow(self, name: str, loop: str, src: str, dst: str) -> Flow:
+    def add_flow(self, name: str, loop: str, src: str, dst: str, via: list[str] | None = None) -> Flow:
         flow = super().add_flow(name, loop, src, dst)
-        ns3_flow = self.net.add_flow(name, self.topology.route(src, dst, self.routes.get(name)))
+        ns3_flow = self.net.add_flow(name, self.topology.route(src, dst, via if via is not None else self.routes.get(name)))
         flow.path = ns3_flow.path
+        flow.net_flow = ns3_flow
         self._flows[ns3_flow.index] = flow
-        self._ns3_flow[flow.index] = ns3_flow
         return flow
 
     def next_event_time(self) -> Time | None:
@@ -157,21 +163,24 @@ class Ns3Federate(NetworkFederate):
         return (t, 0) if t > now[0] else now
 
     def receive(self, packet: Packet, time: Time) -> None:
-        packet.flow.sent += 1
+        flow = packet.flow
+        flow.sent += 1
+        self._stamp_echo(packet)
         self._id += 1
         self._packets[self._id] = packet
         if self.on_packet is not None:
-            self.on_packet("send", time[0], packet.flow.name, packet.seq, 0.0, "", "")
-        self.net.send_at(time[0], self._ns3_flow[packet.flow.index], self._id, self.packet_size)
+            self.on_packet("send", time[0], flow.name, packet.seq, 0.0, "", "")
+        self.net.send_at(time[0], flow.net_flow, self._id, self.packet_size, flow.mu)
 
     def time_advance_grant(self, time: Time) -> None:
         while True:
             limit, inclusive = self.rti.lookahead()
             halted = self.net.run_ahead(limit, inclusive)
-            for index, ident, sent, at, reason in self.net.take_fates():
+            for index, ident, sent, at, reason, price, first_price in self.net.take_fates():
                 packet = self._packets.pop(ident)
                 flow = self._flows[index]
                 if reason is None:
+                    self._read_headers(packet, at, price, first_price)
                     self._deliver(packet, (at, 0) if at > time[0] else time)
                 else:
                     flow.drop(reason)
@@ -188,7 +197,14 @@ class Ns3Federate(NetworkFederate):
         return len(self._packets)
 
     def summary(self, duration: float) -> dict:
-        return {"mac": "dcf (ns-3)", "airtime": self.net.airtime(duration) if duration > 0 else None, "links": [],
+        links = []
+        for link in self.net.link_list:
+            st = link.stats
+            if st.sent:  # the fields of network.report.link_summary ns-3's counters give
+                links.append({"name": link.name, "sent": st.sent, "delivered": st.delivered, "dropped": sum(st.dropped.values()),
+                              "dropped_by_reason": dict(sorted(st.dropped.items())),
+                              "delay_mean": st.delay_sum / st.delivered if st.delivered else None, "price": link.price})
+        return {"mac": "dcf (ns-3)", "airtime": self.net.airtime(duration) if duration > 0 else None, "links": links,
                 "in_network": self.in_network}
 
     def busy_airtime(self, now: float) -> float | None:

@@ -427,9 +427,9 @@ class Experiment(Strict):
     @model_validator(mode="after")
     def _adaptive_needs_packet_network(self) -> "Experiment":
         for i, loop in enumerate(self.loops):
-            if loop.sampling.policy == "adaptive" and self.network.kind != "packet":
-                raise ValueError(f"loops.{i}.sampling.policy: adaptive sampling needs the prices of network.kind: packet "
-                                 f"(got {self.network.kind!r})")
+            if loop.sampling.policy == "adaptive" and self.network.kind not in PACKET_LEVEL:
+                raise ValueError(f"loops.{i}.sampling.policy: adaptive sampling needs the prices of a packet network, "
+                                 f"network.kind: packet or ns3 (got {self.network.kind!r})")
         return self
 
     @field_validator("loops")

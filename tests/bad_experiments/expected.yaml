@@ -119,7 +119,7 @@ range_zero_reference_period.yaml:
   error: 'reference.period: expected a number > 0.0, got 0'
   line: 7
 ref_adaptive_needs_packet_network.yaml:
-  error: 'loops.0.sampling.policy: adaptive sampling needs the prices of network.kind: packet'
+  error: 'loops.0.sampling.policy: adaptive sampling needs the prices of a packet network'
   line: 21
 ref_missing_node.yaml:
   error: 'loops.0.controller.node: required on a packet network'

@@ -1,6 +1,9 @@
-"""The ns-3 backend of the network study (`cosim network --backend ns3`) against the Python
-network, on the paper's single hop (six 260-byte flows, 802.11b DCF at 2 Mbit/s). ns-3 runs
-in a child process (the CLI): cppyy's interpreter stays out of the test process."""
+"""The ns-3 backend against the Python network, on the paper's single hop (six 260-byte
+flows, 802.11b DCF at 2 Mbit/s): the network study (`cosim network --backend ns3`), the
+loops over ns-3 in `cosim run` (fixed and adaptive sampling), and the glue's per-hop
+counters and headers. Every ns-3 job runs in one child process (importing ns-3 takes
+13–20 s; cppyy's interpreter stays out of the test process), one after the other: ns-3
+keeps one simulator per process, destroyed between jobs."""
 
 import importlib.util
 import json
@@ -22,19 +25,98 @@ PERIODS = [0.02, 0.015]  # below the knee (T ≈ 12.5 ms) on both
 HAVE_NS3 = importlib.util.find_spec("ns") is not None and importlib.util.find_spec("cppyy") is not None
 needs_ns3 = pytest.mark.skipif(not HAVE_NS3, reason="ns-3 is not installed (pip install -e '.[ns3]')")
 
+STUDY = ["network", str(EXPERIMENT), "--set", "network.mac=dcf", "--duration", "20", "--json"]
 
-def study(backend: str, periods: list[float]) -> dict:
-    res = subprocess.run([sys.executable, "-m", "cosim.cli", "network", str(EXPERIMENT), "--set", "network.mac=dcf",
-                          "--periods", ",".join(map(str, periods)), "--duration", "20", "--backend", backend, "--json"],
-                         capture_output=True, text=True, timeout=600, cwd=ROOT)
-    assert res.returncode == 0, res.stderr
-    return json.loads(res.stdout)
+FIXED = ["network.mac=dcf", "duration=8", "reference.period=2", "trace.level=packets"] + [
+    f"loops.{i}.sampling.{k}={v}" for i in range(3) for k, v in (("policy", "fixed"), ("delay_requirement", 0.01))]
+# adaptive from a start that does not hold the answer: T = 40 ms and cold prices; D fixed at
+# 20 ms (feasible on both: Table I's D search is the 180 s run of the README)
+ADAPTIVE = ["network.mac=dcf", "duration=20", "adaptation.start=cold"] + [
+    f"loops.{i}.sampling.{k}={v}" for i in range(3) for k, v in (("period", 0.04), ("delay_requirement", 0.02))]
+
+
+def cosim_run(out: Path, options: list[str]) -> list[str]:
+    return ["run", str(EXPERIMENT), "-q", "--out", str(out)] + [a for o in options for a in ("--set", o)]
+
+
+# the glue on a chain a—b—c (200 m apart, 250 m range: a reaches c through b) and a single
+# hop flooded past its queue: per-hop counters and the header's prices, read in the child
+CHECKS = """
+from network.ns3 import Ns3Network
+out = {}
+net = Ns3Network({"a": (0, 0), "b": (200, 0), "c": (400, 0)}, 250, 2e6, 1e6, 50, 31, 1023, 7, 4, None, 1)
+f = net.add_flow("f", ["a", "b", "c"])
+ab, bc = f.route
+ab.price, bc.price = 1.0, 2.0
+for k in range(20):
+    net.send_at(0.05 * k, f, k, 260, mu=0.5)
+net.run(0.5)
+ab.price = 4.0  # from t = 0.5 s on, the first hop stamps 4
+net.run(2.0)
+out["chain"] = {"fates": net.fates(), "links": [[l.name, vars(l.stats), l.service_time, l.mu_seen] for l in f.route]}
+net.close()
+net = Ns3Network({"a": (0, 0), "b": (100, 0)}, 250, 2e6, 1e6, 5, 31, 1023, 7, 4, None, 1)
+g = net.add_flow("g", ["a", "b"])
+for k in range(60):
+    net.send_at(0.0, g, k, 260)
+net.run(0.05)
+out["flood"] = {"fates": net.fates(), "link": vars(g.route[0].stats), "in_network": net.in_network}
+net.close()
+"""
+
+# one child process: each job's stdout to <name>.out, exit codes to codes.json
+RUNNER = """
+import contextlib, json, sys
+from cosim.cli import main
+jobs, out = json.load(open(sys.argv[1])), sys.argv[2]
+codes = {}
+for name, job in jobs.items():
+    with open(f"{out}/{name}.out", "w") as f, contextlib.redirect_stdout(f):
+        if name == "checks":
+            scope = {}
+            exec(job, scope)
+            print(json.dumps(scope["out"]))
+            codes[name] = 0
+        else:
+            codes[name] = main(job)
+json.dump(codes, open(f"{out}/codes.json", "w"))
+"""
 
 
 @pytest.fixture(scope="module")
-def rows():
-    both = study("both", PERIODS)
+def ns3_jobs(tmp_path_factory):
+    """Every ns-3 job of this module, run once in one child process: name → its stdout
+    (the study's JSON; the runs write their report.json under ``dir``)."""
+    if not HAVE_NS3:
+        pytest.skip("ns-3 is not installed (pip install -e '.[ns3]')")
+    tmp = tmp_path_factory.mktemp("ns3")
+    jobs = {
+        "study": STUDY + ["--periods", ",".join(map(str, PERIODS)), "--backend", "both"],
+        "study_again": STUDY + ["--periods", str(PERIODS[0]), "--backend", "ns3"],
+        "fixed": cosim_run(tmp / "fixed", FIXED + ["network.kind=ns3"]),
+        "fixed_again": cosim_run(tmp / "fixed_again", FIXED + ["network.kind=ns3"]),
+        "adaptive": cosim_run(tmp / "adaptive", ADAPTIVE + ["network.kind=ns3"]),
+        "checks": CHECKS,
+    }
+    (tmp / "jobs.json").write_text(json.dumps(jobs))
+    res = subprocess.run([sys.executable, "-c", RUNNER, str(tmp / "jobs.json"), str(tmp)], capture_output=True, text=True,
+                         timeout=900, cwd=ROOT)
+    assert res.returncode == 0, res.stderr
+    codes = json.loads((tmp / "codes.json").read_text())
+    assert all(c == 0 for c in codes.values()), (codes, res.stderr[-2000:])
+    out = {name: (tmp / f"{name}.out").read_text() for name in jobs}
+    out["dir"] = tmp
+    return out
+
+
+@pytest.fixture(scope="module")
+def rows(ns3_jobs):
+    both = json.loads(ns3_jobs["study"])
     return both["packet"], both["ns3"]
+
+
+def report(ns3_jobs, name: str) -> dict:
+    return json.loads((ns3_jobs["dir"] / name / "report.json").read_text())
 
 
 @needs_ns3
@@ -61,9 +143,9 @@ def test_the_frames_are_the_same_size_on_both(rows):
 
 
 @needs_ns3
-def test_the_same_seed_gives_the_same_ns3_rows(rows):
+def test_the_same_seed_gives_the_same_ns3_rows(rows, ns3_jobs):
     _, ns3 = rows
-    assert study("ns3", PERIODS[:1]) == ns3[:1]
+    assert json.loads(ns3_jobs["study_again"]) == ns3[:1]
 
 
 def test_without_ns3_one_line_says_how_to_install_it(tmp_path, monkeypatch, capsys):
@@ -88,25 +170,17 @@ def test_what_ns3_does_not_model_is_refused_in_one_line():
         ns3_network_study(exp, [0.02], 1.0)
 
 
-FIXED = ["network.mac=dcf", "duration=8", "reference.period=2", "trace.level=packets"] + [
-    f"loops.{i}.sampling.{k}={v}" for i in range(3) for k, v in (("policy", "fixed"), ("delay_requirement", 0.01))]
-
-
-def run(tmp_path, name: str, kind: str) -> dict:
-    args = [sys.executable, "-m", "cosim.cli", "run", str(EXPERIMENT), "-q", "--out", str(tmp_path / name)]
-    for o in FIXED + [f"network.kind={kind}"]:
-        args += ["--set", o]
-    res = subprocess.run(args, capture_output=True, text=True, timeout=600, cwd=tmp_path)
-    assert res.returncode == 0, res.stderr
+def python_run(tmp_path, name: str, options: list[str]) -> dict:
+    assert main(cosim_run(tmp_path / name, options)) == 0
     return json.loads((tmp_path / name / "report.json").read_text())
 
 
 @needs_ns3
-def test_the_loops_run_over_ns3_as_over_the_python_network_and_replay(tmp_path):
+def test_the_loops_run_over_ns3_as_over_the_python_network_and_replay(tmp_path, ns3_jobs):
     """network.kind: ns3 in cosim run: three loops at T = 12.5 ms (below the knee) deliver
     every packet on both networks, their delays within a quarter and their tracking errors
     within 10 % of each other; the same seed gives the same report; the trace replays to it."""
-    ns3, python = run(tmp_path, "ns3", "ns3"), run(tmp_path, "packet", "packet")
+    ns3, python = report(ns3_jobs, "fixed"), python_run(tmp_path, "packet", FIXED)
     assert ns3["status"] == "completed" and ns3["network"]["kind"] == "ns3"
     for a, b in zip(python["loops"], ns3["loops"]):
         assert a["loss"] == b["loss"] == 0.0
@@ -114,18 +188,58 @@ def test_the_loops_run_over_ns3_as_over_the_python_network_and_replay(tmp_path):
         assert b["tracking_error"] == pytest.approx(a["tracking_error"], rel=0.10), (a, b)
     assert sum(f["delivered"] for f in ns3["network"]["flows"]) + ns3["network"]["in_network"] == \
         sum(f["sent"] for f in ns3["network"]["flows"])
-    assert run(tmp_path, "ns3_again", "ns3") == ns3
-    res = subprocess.run([sys.executable, "-m", "cosim.cli", "replay", str(tmp_path / "ns3" / "trace.mcap"), "--out",
-                          str(tmp_path / "replay")], capture_output=True, text=True, timeout=300, cwd=tmp_path)
-    assert res.returncode == 0, res.stderr
-    assert (tmp_path / "replay" / "report.json").read_bytes() == (tmp_path / "ns3" / "report.json").read_bytes()
+    assert report(ns3_jobs, "fixed_again") == ns3
+    assert main(["replay", str(ns3_jobs["dir"] / "fixed" / "trace.mcap"), "--out", str(tmp_path / "replay")]) == 0
+    assert (tmp_path / "replay" / "report.json").read_bytes() == (ns3_jobs["dir"] / "fixed" / "report.json").read_bytes()
+
+
+@needs_ns3
+def test_adaptive_sampling_over_ns3_finds_the_python_networks_sampling_time(tmp_path, ns3_jobs):
+    """The cross-layer algorithm over ns-3, from T = 40 ms and cold prices: the link prices
+    from ns-3's per-hop counters and the delay prices from its deliveries bring every loop
+    to the sampling time the Python network's give (within 5 %), far from where it started,
+    with no packet lost."""
+    ns3, python = report(ns3_jobs, "adaptive"), python_run(tmp_path, "adaptive", ADAPTIVE)
+    assert ns3["status"] == "completed"
+    for name, a in python["adaptation"]["loops"].items():
+        b = ns3["adaptation"]["loops"][name]
+        assert b["sampling_time"] < 0.6 * 0.04
+        assert b["sampling_time"] == pytest.approx(a["sampling_time"], rel=0.05), (name, a, b)
+    assert all(l["loss"] == 0.0 for l in ns3["loops"])
+    links = {l["name"]: l for l in ns3["network"]["links"]}
+    assert len(links) == 6 and all(l["price"] > 0 for l in links.values())
+
+
+@needs_ns3
+def test_ns3_hops_count_and_stamp_as_the_python_links_do(ns3_jobs):
+    """On a—b—c every hop counts each packet offered and delivered, reads μ_f in its header
+    and adds its price as the frame goes through: 1 + 2 before the first hop's price turns
+    4 at t = 0.5 s, 4 + 2 after; its MAC service time is at least the frames' air (DATA +
+    ACK 1.648 ms each) and at most the hop delays and an ACK each. Flooded with 60 packets at once, a
+    5-packet queue refuses what does not fit, counted `queue full` on the link and the
+    packet alike: sent = delivered + dropped + still queued."""
+    checks = json.loads(ns3_jobs["checks"])
+    fates = checks["chain"]["fates"]
+    assert len(fates) == 20 and all(reason is None for _, _, _, _, reason, _, _ in fates)
+    for _, seq, sent, at, _, price, first in fates:
+        assert (first, price) == ((1.0, 3.0) if at < 0.5 else (4.0, 6.0)), (seq, sent, at, price, first)
+    assert any(f[3] < 0.5 for f in fates) and any(f[3] > 0.5 for f in fates)
+    for name, stats, service, mu in checks["chain"]["links"]:
+        assert stats["sent"] == stats["delivered"] == 20 and not stats["dropped"], name
+        # the next node has the frame at the DATA's end; its sender's service ends at the ACK
+        assert 20 * 1.648e-3 <= service <= stats["delay_sum"] + 20 * (10e-6 + 304e-6), name
+        assert mu == {"0": 0.5}, name
+    flood = checks["flood"]
+    link, lost = flood["link"], [f for f in flood["fates"] if f[4] is not None]
+    assert lost and all(f[4] == "queue full" for f in lost)
+    assert link["sent"] == 60 and link["dropped"] == {"queue full": len(lost)}
+    assert link["delivered"] + len(lost) + flood["in_network"] == 60
+    assert link["delivered"] == sum(1 for f in flood["fates"] if f[4] is None)
 
 
 def test_an_ns3_experiment_is_checked_like_a_packet_one():
     with pytest.raises(ConfigError, match="expected mac: dcf"):
         load_experiment(EXPERIMENT, ["network.kind=ns3"])  # single_hop schedules by max-weight
-    with pytest.raises(ConfigError, match="adaptive sampling needs"):
-        load_experiment(EXPERIMENT, ["network.kind=ns3", "network.mac=dcf"])  # no prices over ns-3 yet
 
 
 @needs_ns3

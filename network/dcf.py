@@ -11,7 +11,9 @@ Channel (protocol model)
     carrier-sense range of s (``topology.hears``), δ = distance / c. Those nodes sense the
     medium busy then (physical carrier sense). A node r *decodes* the frame iff r is within
     the transmission range of s, r is not transmitting during it, and no other frame that r
-    senses overlaps it at r (any overlap destroys both: no capture). A decoded DATA frame
+    senses overlaps it at r (any overlap destroys both: no capture; with ``capture``, r keeps
+    a decodable frame whose preamble it had detected before the others began arriving and
+    loses those). A decoded DATA frame
     can still be lost to the link's loss model (``link.loss.lost()``, drawn once per attempt
     that would otherwise succeed); the receiver then treats it as a frame received in error.
 
@@ -87,8 +89,8 @@ from typing import Iterable
 
 from .links import CHANNEL_LOSS, RETRY_LIMIT, Link, Packet
 from .phy80211 import (ACK_BYTES, BASIC_RATE, CTS_BYTES, CW_MAX, CW_MIN, DATA_RATE, LONG_RETRY_LIMIT,
-                       MAC_HEADER_BYTES, PLCP_HEADER_BITS, PLCP_RATE, PREAMBLE_BITS, RTS_BYTES, SHORT_RETRY_LIMIT,
-                       SIFS, SLOT)
+                       MAC_HEADER_BYTES, PLCP_HEADER_BITS, PLCP_RATE, PREAMBLE_BITS, PREAMBLE_DETECTION, RTS_BYTES,
+                       SHORT_RETRY_LIMIT, SIFS, SLOT)
 from .topology import propagation_delay
 
 # station phases
@@ -162,7 +164,10 @@ class DCF:
     ``cca_time`` (0: a frame is sensed the instant it arrives; :data:`network.phy80211.CCA_TIME`
     = 15 µs: only that long after, so stations deciding to send within it of each other's
     start collide — an access on an idle medium, or a backoff ending, before the frame is
-    sensed still transmits), ``trace`` (False; True keeps every frame in :attr:`frames`: (start, end, kind, src, dst,
+    sensed still transmits), ``capture`` (False: any overlap destroys both frames, ns-2's
+    equal-power case; True: a receiver that had detected a decodable frame's preamble —
+    :data:`network.phy80211.PREAMBLE_DETECTION` after it began arriving — keeps it and loses
+    the later frames, as ns-3's DSSS reception does at equal power), ``trace`` (False; True keeps every frame in :attr:`frames`: (start, end, kind, src, dst,
     decoded by dst, NAV duration)).
 
     Counters: :attr:`successes` (ACKed DATA), :attr:`collisions` (failed DATA/RTS attempts
@@ -178,7 +183,7 @@ class DCF:
                  rts_threshold: int | None = None, data_rate: float = DATA_RATE, basic_rate: float = BASIC_RATE,
                  slot: float = SLOT, sifs: float = SIFS, ack_timeout: float | None = None,
                  cts_timeout: float | None = None, immediate_access: bool = True, cca_time: float = 0.0,
-                 trace: bool = False) -> None:
+                 capture: bool = False, trace: bool = False) -> None:
         if cw_min < 0 or cw_max < cw_min:
             raise ValueError(f"need 0 <= cw_min <= cw_max, got cw_min={cw_min}, cw_max={cw_max}")
         if short_retry_limit < 0 or long_retry_limit < 0:
@@ -194,6 +199,7 @@ class DCF:
         if cca_time < 0 or cca_time >= slot:
             raise ValueError(f"need 0 <= cca_time < slot, got {cca_time}")
         self.cca_time = cca_time
+        self.capture = capture
         self.data_rate, self.basic_rate = data_rate, basic_rate
         self.slot, self.sifs = slot, sifs
         self.difs = sifs + 2 * slot
@@ -448,7 +454,7 @@ class DCF:
                 e[1] = False
         if s.counting and s.expiry > start + EPS:
             self._pause(s, start)
-        cca = self.cca_time
+        cca, capture = self.cca_time, self.capture
         for j, d, decodable in s.neighbours:
             a = start + d
             if cca:
@@ -464,7 +470,10 @@ class DCF:
             rx = j.rx
             for e in rx:                  # any overlap at j destroys both frames there (no capture)
                 if e[3] > a and e[2] < b:
-                    e[1] = ok = False
+                    if capture and e[1] and e[2] + PREAMBLE_DETECTION <= a:
+                        ok = False        # ... or, with capture, j keeps a frame it had locked on
+                    else:
+                        e[1] = ok = False
             rx.append([s, ok, a, b])
             if b > j.busy_until:
                 j.busy_until = b

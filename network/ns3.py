@@ -23,11 +23,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-QUEUE_FULL, RETRY_LIMIT, NO_ROUTE = "queue full", "retry limit", "no route"  # as network.links' reasons
+QUEUE_FULL, RETRY_LIMIT, NO_ROUTE, CHANNEL_LOSS = "queue full", "retry limit", "no route", "channel loss"  # network.links'
+
 # LLC/SNAP (8) + IPv4 (20) + UDP (8) bytes: a packet of `size` bytes is a UDP datagram of
 # size − HEADERS, so that the MAC frame carries `size` bytes as the Python network's does
 HEADERS = 36
-_REASONS = {-1: None, 0: QUEUE_FULL, 1: RETRY_LIMIT, 2: NO_ROUTE}
+_REASONS = {-1: None, 0: QUEUE_FULL, 1: RETRY_LIMIT, 2: NO_ROUTE, 3: CHANNEL_LOSS}
 _RATES = {1e6: "DsssRate1Mbps", 2e6: "DsssRate2Mbps", 5.5e6: "DsssRate5_5Mbps", 11e6: "DsssRate11Mbps"}
 
 _GLUE = r"""
@@ -61,17 +62,57 @@ inline double NextEventTime() {  // [s]; +inf when nothing is scheduled
   return Time(events->PeekNext().key.m_ts).GetSeconds();
 }
 
-// reason: -1 delivered, 0 queue full, 1 retry limit, 2 no route; price, first: the header's
+// reason: -1 delivered, 0 queue full, 1 retry limit, 2 no route, 3 channel loss (the retry
+// limit reached by a frame the last attempt of which the channel lost); price, first: the header's
 // sum of the hops' prices, and the first hop's part of it
 struct Fate { int flow; int seq; double sent; double at; int reason; double price; double first; };
 // a packet in the network: its fate so far, its source's delay price μ_f, the hop it is on
+// the carrier-sense range beyond the transmission range: a frame arrives at full power within
+// `tx` (decoded), at `sensed` dBm out to `cs` (too weak to detect its preamble, strong enough
+// to make the medium busy), and not at all beyond
+class TwoRangeLoss : public PropagationLossModel {
+ public:
+  static TypeId GetTypeId() {
+    static TypeId tid = TypeId("cosim_ns3::TwoRangeLoss").SetParent<PropagationLossModel>().AddConstructor<TwoRangeLoss>();
+    return tid;
+  }
+  double tx = 0.0, cs = 0.0, sensed = -85.0;
+
+ private:
+  double DoCalcRxPower(double txPowerDbm, Ptr<MobilityModel> a, Ptr<MobilityModel> b) const override {
+    double d = a->GetDistanceFrom(b);
+    return d <= tx ? txPowerDbm : d <= cs ? sensed : -1000.0;
+  }
+  int64_t DoAssignStreams(int64_t) override { return 0; }
+};
+
+// the Python network's loss per transmission attempt: the PHY of each node hands every frame it
+// decoded to this model (ns-3 3.44 passes the MSDU, without the MAC header), which asks the
+// network whether it is a DATA frame of the hop to this node and whether the hop's loss
+// model loses it (network.links' Bernoulli and Gilbert–Elliott, per link)
+class LinkLoss : public ErrorModel {
+ public:
+  static TypeId GetTypeId() {
+    static TypeId tid = TypeId("cosim_ns3::LinkLoss").SetParent<ErrorModel>().AddConstructor<LinkLoss>();
+    return tid;
+  }
+  uint32_t node = 0;
+  Callback<bool, uint32_t, uint64_t> lost;
+
+ private:
+  bool DoCorrupt(Ptr<Packet> packet) override { return packet->GetSize() > 0 && lost(node, packet->GetUid()); }
+  void DoReset() override {}
+};
+
 struct InFlight { Fate fate; double mu; uint32_t hop; };
-struct Queued { int link; double offered; };  // a packet at a node, waiting or in the MAC's service
+// a packet at a node, waiting or in the MAC's service: its DATA attempts, and the last of them the channel lost
+struct Queued { int link; double offered; uint32_t attempts = 0, lostAttempt = 0; };
 // what a link's interface queue measures for the cross-layer algorithm, as network.links.Link
 struct LinkCounters {
-  uint64_t sent = 0, delivered = 0, dropped[3] = {0, 0, 0};
+  uint64_t sent = 0, delivered = 0, attempts = 0, dropped[4] = {0, 0, 0, 0};
   double delaySum = 0.0, serviceTime = 0.0, price = 0.0;
   std::vector<double> muSeen;  // newest μ_f seen per flow (NaN: none yet)
+  int chain = -1;  // Gilbert–Elliott state: -1 not drawn yet, 0 good, 1 bad
 };
 
 inline void Connect(Ptr<Object> o, const char* source, const CallbackBase& cb) {
@@ -93,12 +134,15 @@ class Net {
   std::vector<std::unordered_map<uint64_t, Queued>> queued;  // per node, by packet uid
   std::vector<double> freeSince;  // per node: when its MAC's last packet left service
   std::vector<std::pair<double, double>> air;   // PHY TX intervals of every node
+  int lossKind = 0;  // 0 none, 1 bernoulli, 2 Gilbert–Elliott
+  std::vector<double> lossParams;
+  Ptr<UniformRandomVariable> uniform;
   uint16_t port = 9000;
   bool haltOnFate = false;  // RunAhead: stop right after the event that settled a packet
 
-  void Build(const std::vector<double>& xs, const std::vector<double>& ys, double range, const std::string& rate,
-             const std::string& basic, uint32_t queue, uint32_t cwMin, uint32_t cwMax, uint32_t ssrc, uint32_t slrc,
-             uint32_t rts, uint32_t run) {
+  void Build(const std::vector<double>& xs, const std::vector<double>& ys, double range, double csRange,
+             const std::string& rate, const std::string& basic, uint32_t queue, uint32_t cwMin, uint32_t cwMax,
+             uint32_t ssrc, uint32_t slrc, uint32_t rts, uint32_t run, int lossModel, const std::vector<double>& loss) {
     RngSeedManager::SetSeed(1);
     RngSeedManager::SetRun(run);
     nodes.Create(xs.size());
@@ -110,9 +154,22 @@ class Net {
                                  "RtsCtsThreshold", UintegerValue(rts));
     YansWifiChannelHelper channel;
     channel.SetPropagationDelay("ns3::ConstantSpeedPropagationDelayModel");
-    channel.AddPropagationLoss("ns3::RangePropagationLossModel", "MaxRange", DoubleValue(range));
     YansWifiPhyHelper phy;
-    phy.SetChannel(channel.Create());
+    if (csRange > range) {
+      Ptr<TwoRangeLoss> two = CreateObject<TwoRangeLoss>();
+      two->tx = range;
+      two->cs = csRange;
+      Ptr<YansWifiChannel> ch = channel.Create();
+      ch->SetPropagationLossModel(two);
+      phy.SetChannel(ch);
+      // TwoRangeLoss' -85 dBm: above RxSensitivity (-101 dBm: weaker signals never reach the
+      // PHY), below the preamble detection's MinimumRssi (-82 dBm: not decoded), above the
+      // energy-detection threshold: the medium is busy
+      phy.Set("CcaEdThreshold", DoubleValue(-90.0));
+    } else {
+      channel.AddPropagationLoss("ns3::RangePropagationLossModel", "MaxRange", DoubleValue(range));
+      phy.SetChannel(channel.Create());
+    }
     WifiMacHelper mac;
     mac.SetType("ns3::AdhocWifiMac", "QosSupported", BooleanValue(false));
     devices = wifi.Install(phy, mac, nodes);
@@ -145,13 +202,26 @@ class Net {
       Connect(m, "MacRx", MakeCallback(&Net::HopReceived, this).Bind(i));
       Connect(m, "MacTxDrop", MakeCallback(&Net::TcDropped, this).Bind(i));  // refused by the full MAC queue
       Connect(d->GetPhy()->GetState(), "State", MakeCallback(&Net::PhyState, this));
+      Connect(d->GetPhy(), "PhyTxBegin", MakeCallback(&Net::TxBegin, this).Bind(i));
       // with no queue disc, a packet that finds the device queue stopped is dropped here (flow control)
       Connect(nodes.Get(i)->GetObject<TrafficControlLayer>(), "TcDrop", MakeCallback(&Net::TcDropped, this).Bind(i));
       Connect(nodes.Get(i)->GetObject<Ipv4L3Protocol>(), "Drop", MakeCallback(&Net::IpDropped, this).Bind(i));
     }
     NeighborCacheHelper neighbours;
     neighbours.PopulateNeighborCache();
-    wifi.AssignStreams(devices, 0);
+    int64_t stream = wifi.AssignStreams(devices, 0);
+    lossKind = lossModel;
+    lossParams = loss;
+    uniform = CreateObject<UniformRandomVariable>();
+    uniform->SetStream(stream);
+    if (lossModel > 0) {
+      for (uint32_t i = 0; i < devices.GetN(); ++i) {
+        Ptr<LinkLoss> em = CreateObject<LinkLoss>();
+        em->node = i;
+        em->lost = MakeCallback(&Net::Lost, this);
+        DynamicCast<WifiNetDevice>(devices.Get(i))->GetPhy()->SetPostReceptionErrorModel(em);
+      }
+    }
   }
 
   void Route(uint32_t node, uint32_t dst, uint32_t next) {  // a host route at `node` towards `dst` via `next`
@@ -279,8 +349,45 @@ class Net {
   void HopAcked(uint32_t node, Ptr<const WifiMpdu> mpdu) { Leave(mpdu->GetPacket()->GetUid(), node, -1, true); }
 
   void MacDropped(uint32_t node, WifiMacDropReason reason, Ptr<const WifiMpdu> mpdu) {
-    bool refused = reason == WIFI_MAC_DROP_FAILED_ENQUEUE;
-    Leave(mpdu->GetPacket()->GetUid(), node, refused ? 0 : 1, !refused);
+    uint64_t uid = mpdu->GetPacket()->GetUid();
+    if (reason == WIFI_MAC_DROP_FAILED_ENQUEUE) return Leave(uid, node, 0);
+    auto q = queued[node].find(uid);
+    bool channel = q != queued[node].end() && q->second.attempts && q->second.lostAttempt == q->second.attempts;
+    Leave(uid, node, channel ? 3 : 1, true);
+  }
+
+  void TxBegin(uint32_t node, Ptr<const Packet> p, double) {  // a DATA attempt of a packet queued at `node`
+    auto q = queued[node].find(p->GetUid());
+    if (q == queued[node].end()) return;
+    q->second.attempts++;
+    links[q->second.link].attempts++;
+  }
+
+  // `node` decoded a frame of packet `uid`: if it is the DATA of the hop to `node`, the hop's
+  // loss model decides whether the channel lost it (drawn once per such frame, as
+  // network.links.LossModel.lost is per attempt that would otherwise succeed)
+  bool Lost(uint32_t node, uint64_t uid) {
+    auto f = inflight.find(uid);
+    if (f == inflight.end()) return false;
+    const std::vector<uint32_t>& path = paths[f->second.fate.flow];
+    uint32_t hop = f->second.hop;
+    if (hop + 1 >= path.size() || path[hop + 1] != node) return false;
+    LinkCounters& l = links[linkOf[std::make_pair(path[hop], node)]];
+    const std::vector<double>& v = lossParams;  // p, p_gb, p_bg, loss_good, loss_bad
+    bool lost;
+    if (lossKind == 1) {
+      lost = uniform->GetValue() < v[0];
+    } else {
+      double s = v[1] + v[2];
+      if (l.chain < 0) l.chain = uniform->GetValue() < (s > 0 ? v[1] / s : 0.0);
+      l.chain = l.chain ? uniform->GetValue() >= v[2] : uniform->GetValue() < v[1];
+      lost = uniform->GetValue() < (l.chain ? v[4] : v[3]);
+    }
+    if (lost) {
+      auto q = queued[path[hop]].find(uid);
+      if (q != queued[path[hop]].end()) q->second.lostAttempt = q->second.attempts;
+    }
+    return lost;
   }
 
   void QueueDropped(uint32_t node, Ptr<const WifiMpdu> mpdu) { Leave(mpdu->GetPacket()->GetUid(), node, 0); }
@@ -365,7 +472,8 @@ class Ns3Link:
     def stats(self) -> "_HopStats":
         c = self._net.links[self.index]
         return _HopStats(int(c.sent), int(c.delivered), float(c.delaySum),
-                         {r: int(c.dropped[i]) for i, r in enumerate((QUEUE_FULL, RETRY_LIMIT, NO_ROUTE)) if c.dropped[i]})
+                         {r: int(c.dropped[i]) for i, r in enumerate((QUEUE_FULL, RETRY_LIMIT, NO_ROUTE, CHANNEL_LOSS)) if c.dropped[i]},
+                         int(c.attempts))
 
     @property
     def service_time(self) -> float:
@@ -397,6 +505,7 @@ class _HopStats:
     delivered: int
     delay_sum: float
     dropped: dict[str, int]
+    attempts: int  # DATA frames sent
 
 
 @dataclass
@@ -412,7 +521,10 @@ class Ns3Network:
 
     def __init__(self, positions: dict[str, tuple[float, float]], tx_range: float, data_rate: float, basic_rate: float,
                  queue_limit: int, cw_min: int, cw_max: int, short_retry_limit: int, long_retry_limit: int,
-                 rts_threshold: int | None, seed: int) -> None:
+                 rts_threshold: int | None, seed: int, cs_range: float | None = None,
+                 loss: tuple[str, dict[str, float]] | None = None) -> None:
+        """``loss``: ("bernoulli", {"p"}) or ("gilbert_elliott", {"p_gb", "p_bg", "loss_good",
+        "loss_bad"}) per DATA attempt and link, as :mod:`network.links`' models; None: none."""
         glue = load()
         import cppyy
 
@@ -425,9 +537,15 @@ class Ns3Network:
         self._path_vec = cppyy.gbl.std.vector["uint32_t"]
         self.net = glue.Net()
         # RtsCtsThreshold: frames above it use RTS/CTS; None: never (the largest 802.11 MPDU is below 4692)
+        model, values = 0, [0.0, 0.0, 0.0, 0.0, 1.0]
+        if loss is not None:
+            kind, v = loss
+            model = {"bernoulli": 1, "gilbert_elliott": 2}[kind]
+            values = [v.get("p", 0.0), v.get("p_gb", 0.0), v.get("p_bg", 0.0), v.get("loss_good", 0.0), v.get("loss_bad", 1.0)]
         self.net.Build(vec([float(positions[n][0]) for n in self.names]), vec([float(positions[n][1]) for n in self.names]),
-                       float(tx_range), _RATES[data_rate], _RATES[basic_rate], queue_limit, cw_min, cw_max,
-                       short_retry_limit, long_retry_limit, 4692 if rts_threshold is None else rts_threshold, seed)
+                       float(tx_range), float(cs_range or tx_range), _RATES[data_rate], _RATES[basic_rate], queue_limit,
+                       cw_min, cw_max, short_retry_limit, long_retry_limit, 4692 if rts_threshold is None else rts_threshold,
+                       seed, model, vec([float(x) for x in values]))
         self.flows: list[Ns3Flow] = []
         self.links: dict[tuple[str, str], Ns3Link] = {}
         self.link_list: list[Ns3Link] = []

@@ -24,6 +24,10 @@ DIFS = SIFS + 2 * SLOT  # 50 µs
 # aAirPropagationTime + aMACProcessingDelay, §10.3.7); stations that decide to send within it
 # of each other's start collide
 CCA_TIME = 15e-6
+# how long a receiver takes to detect a frame's preamble and lock on it: a frame that starts
+# arriving later than this is interference to the locked one (ns-3: WifiPhy's preamble
+# detection period, 4 µs); with equal powers, two that arrive within it are both lost
+PREAMBLE_DETECTION = 4e-6
 PREAMBLE_BITS = 144     # long PLCP preamble
 PLCP_HEADER_BITS = 48
 PLCP_RATE = 1e6         # PLCP preamble and header always at 1 Mbit/s

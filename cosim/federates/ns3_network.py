@@ -29,10 +29,8 @@ def ns3_network(experiment: Experiment, seed: int):
     spec = experiment.network
     if spec.kind not in PACKET_LEVEL or spec.mac != "dcf":
         raise ConfigError("network: the ns-3 backend runs kind: packet with mac: dcf (802.11b DCF)")
-    if spec.cs_range != spec.tx_range:
-        raise ConfigError(f"network.cs_range: {spec.cs_range:g} m; the ns-3 backend models cs_range = tx_range only")
-    if spec.loss.model != "none" and not (spec.loss.model == "bernoulli" and spec.loss.p == 0):
-        raise ConfigError("network.loss: the ns-3 backend has no channel-loss model yet; expected model: none")
+    loss = spec.loss
+    lossy = loss.model != "none" and not (loss.model == "bernoulli" and loss.p == 0)
     try:
         from network.ns3 import Ns3Network
     except ImportError:
@@ -40,7 +38,8 @@ def ns3_network(experiment: Experiment, seed: int):
     d = spec.dcf
     try:
         return Ns3Network(positions(spec), spec.tx_range, spec.capacity, d.basic_rate, spec.queue_limit, d.cw_min, d.cw_max,
-                          d.short_retry_limit, d.long_retry_limit, d.rts_threshold, seed)
+                          d.short_retry_limit, d.long_retry_limit, d.rts_threshold, seed, cs_range=spec.cs_range,
+                          loss=(loss.model, loss.model_dump()) if lossy else None)
     except ImportError:
         raise ConfigError(EXTRA) from None
     except ValueError as e:

@@ -41,7 +41,7 @@ def mac_options(spec: PacketNetwork, adaptive: bool = False) -> dict[str, Any]:
         return {"cw_min": d.cw_min, "cw_max": d.cw_max, "short_retry_limit": d.short_retry_limit,
                 "long_retry_limit": d.long_retry_limit, "rts_threshold": d.rts_threshold,
                 "data_rate": spec.capacity, "basic_rate": d.basic_rate, "immediate_access": d.immediate_access,
-                "cca_time": d.cca_time}
+                "cca_time": d.cca_time, "capture": d.capture}
     m = spec.maxweight
     weights = m.weights
     if weights == "auto":  # the full scheme schedules on the prices (eq. 31)

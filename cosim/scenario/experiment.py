@@ -271,7 +271,10 @@ class DCFOptions(Strict):
     station on a medium idle for DIFS goes at once (the standard); false backs off every
     packet, as ns-2.35 does. ``cca_time`` [s]: how long after a frame arrives a node senses it
     (0: at once; 15e-6 is the DSSS aCCATime, under which stations that decide to send within
-    it of each other collide, as on ns-3).
+    it of each other collide, as on ns-3). ``capture``: false — frames that overlap at a
+    receiver are both lost (the protocol model; ns-2's 10 dB capture threshold at equal
+    power); true — the receiver keeps the frame it began receiving first (ns-3's DSSS
+    reception decodes it through an equal-power interferer).
     """
 
     cw_min: Annotated[int, Field(ge=1, le=1023)] = 31
@@ -282,6 +285,7 @@ class DCFOptions(Strict):
     basic_rate: PositiveFloat = 1e6
     immediate_access: bool = True
     cca_time: Annotated[float, Field(ge=0, lt=20e-6, allow_inf_nan=False)] = 0.0
+    capture: bool = False
 
     @model_validator(mode="after")
     def _cw_order(self) -> "DCFOptions":

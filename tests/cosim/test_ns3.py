@@ -11,9 +11,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import network.ns3
+from network.phy80211 import CCA_TIME
+from network.simulator import Network
+from network.topology import Topology
 from cosim.cli import main
 from cosim.errors import ConfigError
 from cosim.federates.ns3_network import EXTRA, ns3_network_study
@@ -62,6 +66,22 @@ for k in range(60):
 net.run(0.05)
 out["flood"] = {"fates": net.fates(), "link": vars(g.route[0].stats), "in_network": net.in_network}
 net.close()
+for kind, v in (("bernoulli", {"p": 0.3}), ("gilbert_elliott", {"p_gb": 0.05, "p_bg": 0.2, "loss_good": 0.0, "loss_bad": 0.9})):
+    net = Ns3Network({"a": (0, 0), "b": (100, 0)}, 250, 2e6, 1e6, 50, 31, 1023, 7, 4, None, 1, loss=(kind, v))
+    g = net.add_flow("g", ["a", "b"])
+    net.send_periodic(g, 0.0, 0.005, 40.0, 260)
+    net.run(41.0)
+    out[kind] = {"fates": [f[4] for f in net.fates()], "link": vars(g.route[0].stats), "in_network": net.in_network}
+    net.close()
+for cs in (250, 450):  # a and c hidden from each other, or within carrier sense
+    net = Ns3Network({"a": (0, 0), "b": (200, 0), "c": (400, 0)}, 250, 2e6, 1e6, 50, 31, 1023, 7, 4, None, 1, cs_range=cs)
+    fa, fc = net.add_flow("fa", ["a", "b"]), net.add_flow("fc", ["c", "b"])
+    for f in (fa, fc):
+        net.send_periodic(f, 0.0, 0.01, 10.0, 260)
+    net.run(11.0)
+    out[f"pair{cs}"] = {"delivered": sum(1 for f in net.fates() if f[4] is None),
+                        "attempts": sum(l.stats.attempts for l in net.link_list)}
+    net.close()
 """
 
 # one child process: each job's stdout to <name>.out, exit codes to codes.json
@@ -165,9 +185,6 @@ def test_what_ns3_does_not_model_is_refused_in_one_line():
     exp, _ = load_experiment(EXPERIMENT, [])  # max-weight: no ns-3 counterpart
     with pytest.raises(ConfigError, match="mac: dcf"):
         ns3_network_study(exp, [0.02], 1.0)
-    exp, _ = load_experiment(EXPERIMENT, ["network.mac=dcf", "network.cs_range=400"])
-    with pytest.raises(ConfigError, match="cs_range"):
-        ns3_network_study(exp, [0.02], 1.0)
 
 
 def python_run(tmp_path, name: str, options: list[str]) -> dict:
@@ -235,6 +252,50 @@ def test_ns3_hops_count_and_stamp_as_the_python_links_do(ns3_jobs):
     assert link["sent"] == 60 and link["dropped"] == {"queue full": len(lost)}
     assert link["delivered"] + len(lost) + flood["in_network"] == 60
     assert link["delivered"] == sum(1 for f in flood["fates"] if f[4] is None)
+
+
+@needs_ns3
+def test_ns3_loses_frames_as_the_experiments_loss_model_says(ns3_jobs):
+    """One link, a packet every 5 ms for 40 s. Bernoulli p = 0.3 per DATA attempt: the
+    attempts per packet are (1 − p⁷)/(1 − p) = 1.428 (the retry limit truncates the geometric
+    series) and what the retry limit drops is `channel loss`; Gilbert–Elliott (p_gb 0.05,
+    p_bg 0.2, loss 0.9 in Bad): the chain's stationary loss π_B·0.9 = 0.18 of the attempts."""
+    checks = json.loads(ns3_jobs["checks"])
+    for kind in ("bernoulli", "gilbert_elliott"):
+        c = checks[kind]
+        link, sent = c["link"], len(c["fates"]) + c["in_network"]
+        assert sent == link["sent"] == 8000 and link["delivered"] == c["fates"].count(None)
+        assert set(link["dropped"]) <= {"channel loss"} and set(c["fates"]) <= {None, "channel loss"}
+        lost = (link["attempts"] - link["delivered"]) / link["attempts"]  # one link: every failure is the channel's
+        if kind == "bernoulli":
+            assert link["attempts"] / sent == pytest.approx((1 - 0.3 ** 7) / (1 - 0.3), rel=0.03)
+            assert lost == pytest.approx(0.3, abs=0.015)
+        else:
+            assert lost == pytest.approx(0.2 * 0.9, abs=0.035)  # bursts of mean 5: ~360 independent draws
+
+
+@needs_ns3
+def test_a_carrier_sense_range_beyond_the_transmission_range_ends_the_hidden_terminals(ns3_jobs):
+    """a → b ← c, 200 m apart, a packet each every 10 ms for 10 s at the same instants. With a
+    and c hidden from each other (cs_range 250 m) most attempts collide at b; within carrier
+    sense (450 m) they collide once per instant (both start at once) and then defer: 2
+    attempts per packet on ns-3 as on the Python DCF with the CCA window — and, hidden, the
+    Python DCF with preamble capture comes within 5 % of ns-3's attempts and deliveries."""
+    checks = json.loads(ns3_jobs["checks"])
+    hidden, sensed = checks["pair250"], checks["pair450"]
+    assert sensed["delivered"] == 2000 and sensed["attempts"] / 2000 == pytest.approx(2.0, rel=0.02)
+    assert hidden["attempts"] / hidden["delivered"] > 1.2 * sensed["attempts"] / 2000
+    for cs, ns3 in ((250, hidden), (450, sensed)):
+        topo = Topology({"a": (0.0, 0.0), "b": (200.0, 0.0), "c": (400.0, 0.0)}, 250, cs)
+        net = Network(topo, mac_options={"cca_time": CCA_TIME, "capture": True}, rng=np.random.default_rng(1))
+        flows = [net.add_flow("fa", "a", "b"), net.add_flow("fc", "c", "b")]
+        for k in range(1000):
+            for f in flows:
+                net.sim.schedule(k * 0.01, net.send, f, 260)
+        net.run(11.0)
+        delivered = sum(f.stats.delivered for f in flows)
+        assert delivered == pytest.approx(ns3["delivered"], rel=0.05)
+        assert net.mac.attempts / delivered == pytest.approx(ns3["attempts"] / ns3["delivered"], rel=0.05), cs
 
 
 def test_an_ns3_experiment_is_checked_like_a_packet_one():

@@ -326,6 +326,25 @@ def hidden_pair(cs_range: float, rts_threshold=None, duration: float = 10.0, see
     return sum(f.stats.delivered for f in flows) * 8 * SIZE / duration, net
 
 
+@pytest.mark.parametrize("offset, first_survives", [(100e-6, True), (2e-6, False)])
+def test_with_capture_a_receiver_keeps_the_frame_whose_preamble_it_had(offset, first_survives):
+    """A and C, hidden from each other, send to B: C's frame starts arriving ``offset`` after
+    A's. Without capture both are lost; with it B keeps A's if it had detected A's preamble
+    (4 µs, ns-3's preamble detection period) — not if the two arrive within it."""
+    topo = Topology({"A": (0.0, 0.0), "B": (200.0, 0.0), "C": (400.0, 0.0)}, 250, 250)
+    for capture in (False, True):
+        net = Network(topo, mac_options={"trace": True, "capture": capture}, rng=np.random.default_rng(1))
+        fa, fc = net.add_flow("a", "A", "B"), net.add_flow("c", "C", "B")
+        net.sim.schedule(0.1, net.send, fa, SIZE)
+        net.sim.schedule(0.1 + offset, net.send, fc, SIZE)
+        net.run(1.0)
+        first = [f for f in net.mac.frames if f[2] == "DATA"][:2]
+        assert [f[3] for f in first] == ["A", "C"] and first[1][0] - first[0][0] == pytest.approx(offset)
+        assert [f[5] for f in first] == [capture and first_survives, False]
+        if capture and first_survives:  # C's retry finds B free: both delivered, one retry in all
+            assert fa.stats.delivered == fc.stats.delivered == 1 and len(net.mac.frames) == 5
+
+
 def test_hidden_terminals_collide_and_rts_cts_helps():
     hidden, net_h = hidden_pair(250)
     sensed, net_s = hidden_pair(450)

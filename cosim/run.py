@@ -32,7 +32,7 @@ from cosim.federates.loop import ControllerNode, LoopRecord, PlantNode, WaveCont
 from cosim.fmu.models import ResolvedEndpoint, open_endpoint
 from cosim.federates.monitor import WINDOWS_SCHEMA, WINDOWS_TOPIC, NetworkMonitor, window_length
 from cosim.federates.network_federate import ChannelFederate, NetworkFederate, PacketFederate
-from cosim.federates.packet_network import add_loop_flows, build_network
+from cosim.federates.packet_network import add_loop_flows, build_network, event_instants, network_faults
 from cosim.output.plots import PLOTS, Timelines, first_burst
 from cosim.output.report import build_report, report_header, write_report
 from cosim.federates.rti import RTI
@@ -40,8 +40,8 @@ from cosim.federates.sampling import FixedSampling, SamplingClock, loop_phase
 from cosim.federates.streams import STREAM_DISTURBANCE, STREAM_NETWORK, rng
 from cosim.federates.signals import ReferenceSignal, WhiteNoise
 from cosim.control.wave import ControllerSide, PlantSide
-from cosim.output.trace import (LOOP_FORMAT, LOOP_SCHEMA, LOOP_TOPIC, PACKET_FORMAT, PACKET_SCHEMA, PACKET_TOPIC, STATS_SCHEMA,
-                    STATS_TOPIC, STATUS_SCHEMA, STATUS_TOPIC, TraceWriter, package_versions)
+from cosim.output.trace import (EVENTS_SCHEMA, EVENTS_TOPIC, LOOP_FORMAT, LOOP_SCHEMA, LOOP_TOPIC, PACKET_FORMAT, PACKET_SCHEMA,
+                    PACKET_TOPIC, STATS_SCHEMA, STATS_TOPIC, STATUS_SCHEMA, STATUS_TOPIC, TraceWriter, package_versions)
 
 
 
@@ -139,6 +139,8 @@ def build(experiment: Experiment, pairs: list[tuple[FMUModel, FMUModel]], trace:
         network.kind = net.kind
     network_handle = rti.join(network)
     reference = ReferenceSignal(experiment.reference)
+    events = net.events if net.kind == "packet" and network_from is None else []
+    breaks = event_instants(net.model_dump(), experiment.duration) if events else []
     records = []
     adaptive = []
     for i, (loop, ((plant_model, plant_ep), (controller_model, controller_ep))) in enumerate(zip(experiment.loops, pairs)):
@@ -157,7 +159,7 @@ def build(experiment: Experiment, pairs: list[tuple[FMUModel, FMUModel]], trace:
         clock = SamplingClock(policy, loop_phase(loop.sampling.phase, loop.sampling.period, experiment.seed, i))
         d = loop.plant.disturbance
         noise = WhiteNoise(d.psd, d.bursts, rng(experiment.seed, STREAM_DISTURBANCE, i)) if d is not None else None
-        record = LoopRecord(loop.name, metrics_from=experiment.reference.period)
+        record = LoopRecord(loop.name, metrics_from=experiment.reference.period, breaks=breaks)
         records.append(record)
         write = None
         if trace is not None:
@@ -181,6 +183,15 @@ def build(experiment: Experiment, pairs: list[tuple[FMUModel, FMUModel]], trace:
             plant, controller = PlantNode(*plant_args), ControllerNode(*controller_args)
         control.receiver = rti.join(plant)
         sensor.receiver = rti.join(controller)
+    if events and not check_only:
+        write = None
+        if trace is not None:
+            events_channel = trace.channel(EVENTS_TOPIC, EVENTS_SCHEMA)
+
+            def write(t, row, _w=trace.write_json, _c=events_channel):
+                _w(_c, t, row)
+
+        network.schedule_events(network_faults(experiment, STREAM_NETWORK), net.route_detection, write)
     cross_layer = None
     if adaptive and not check_only:
         cross_layer = build_cross_layer(experiment, network, adaptive, trace)

@@ -87,7 +87,7 @@ from heapq import heappop, heappush
 from itertools import count
 from typing import Iterable
 
-from .links import CHANNEL_LOSS, RETRY_LIMIT, Link, Packet
+from .links import CHANNEL_LOSS, LINK_DOWN, RETRY_LIMIT, Link, Packet
 from .phy80211 import (ACK_BYTES, BASIC_RATE, CTS_BYTES, CW_MAX, CW_MIN, DATA_RATE, LONG_RETRY_LIMIT,
                        MAC_HEADER_BYTES, PLCP_HEADER_BITS, PLCP_RATE, PREAMBLE_BITS, PREAMBLE_DETECTION, RTS_BYTES,
                        SHORT_RETRY_LIMIT, SIFS, SLOT)
@@ -117,6 +117,8 @@ class Station:
         "busy_until", "nav", "eifs_until", "rx", "tx_start", "tx_end",
         # cca_time: the medium as it was before a frame this node does not sense yet
         "unsensed_until", "busy_before",
+        # network.faults: its radio is off; routing gave up on the link of its packet in service
+        "down", "abandon",
     )
 
     def __init__(self, index: int, name: str, cw: int) -> None:
@@ -145,6 +147,8 @@ class Station:
         self.tx_start = self.tx_end = -1.0   # own latest frame
         self.unsensed_until = -1.0           # a frame arrived idle at a; until a + cca_time it looks idle here
         self.busy_before = 0.0               # busy_until before that frame
+        self.down = False
+        self.abandon = False
 
     def __repr__(self) -> str:
         return f"Station({self.name})"
@@ -235,15 +239,55 @@ class DCF:
         self._u: list[float] = []
         self._ui = _BLOCK
 
-        topo = network.topology
-        self.stations = [Station(i, name, cw_min) for i, name in enumerate(topo.nodes)]
+        self.stations = [Station(i, name, cw_min) for i, name in enumerate(network.topology.nodes)]
         self._by_node = {s.name: s for s in self.stations}
+        self.topology_changed()
+
+    def topology_changed(self) -> None:
+        """Who hears whom, from the network's topology now and the nodes that are down (their
+        radio off: they sense and decode nothing; receptions under way are lost)."""
+        topo, down = self.net.topology, self.net.down
         dist = topo.distance
         for s in self.stations:
             i = s.index
             s.delay = [propagation_delay(float(dist[i, j])) for j in range(len(self.stations))]
             s.neighbours = tuple((self.stations[j], s.delay[j], bool(dist[i, j] <= topo.tx_range))
-                                 for j in sorted(topo.hears[i]))
+                                 for j in sorted(topo.hears[i]) if self.stations[j].name not in down)
+            if s.name in down and not s.down:
+                for e in s.rx:
+                    e[1] = False
+            s.down = s.name in down
+
+    def drop_queued(self, link: Link, reason: str) -> None:
+        """Routing gave up on ``link``: its queued packets are dropped; one in service is given
+        up before its next attempt (an exchange under way ends first)."""
+        s = self._by_node[link.src]
+        now = self.sim.now
+        while len(link.queue):
+            self.net.queue_dropped(link, link.queue.pop(now), reason)
+        if link in s.arrivals:
+            s.arrivals = deque(l for l in s.arrivals if l is not link)
+        if s.link is link:
+            s.abandon = True
+            if s.phase == CONTEND:
+                self._give_up(s, reason)
+
+    def set_data_rate(self, rate: float) -> None:
+        self.data_rate = rate
+        self._data_air.clear()
+
+    def _give_up(self, s: Station, reason: str) -> None:
+        """Drop the packet in service (its node is down, or its link) and go on with the next."""
+        if s.counting:
+            self._pause(s, self.sim.now)
+        link, packet = s.link, s.packet
+        s.abandon = False
+        self.drops += 1
+        self._done(s)
+        self.net.hop_dropped(link, packet, reason)
+        if s.phase == CONTEND and not s.counting:
+            self._resume(s)
+        self._rearm()
 
     # ------------------------------------------------------------------ MAC interface
 
@@ -415,6 +459,9 @@ class DCF:
 
     def _send(self, s: Station) -> None:
         """Start an attempt: RTS, or the DATA frame itself."""
+        if s.down or s.abandon:
+            self._give_up(s, LINK_DOWN)
+            return
         if s.use_rts:
             now = self.sim.now
             s.phase = WAIT_CTS
@@ -491,7 +538,7 @@ class DCF:
             elif end > air_end:
                 self._air_total += end - air_end
                 self._air_end = end
-        sim.call_at(end + s.delay[to.index], self._frame_end, s, kind, to, start, end, nav)
+        sim.call_at(end + s.delay[to.index], self._frame_end, s, kind, to, start, end, nav, s.neighbours)
 
     def _merge_pending(self, upto: float) -> None:
         pending = self._air_pending
@@ -509,10 +556,11 @@ class DCF:
 
     # ------------------------------------------------------------------ receiving
 
-    def _frame_end(self, s: Station, kind: int, to: Station, start: float, end: float, nav: float) -> None:
-        """The frame from s has ended at its addressee: receptions, NAV/EIFS, the protocol's answer."""
+    def _frame_end(self, s: Station, kind: int, to: Station, start: float, end: float, nav: float,
+                   neighbours: tuple) -> None:
+        """The frame from s has ended at its addressee: receptions, NAV/EIFS, the protocol's
+        answer. ``neighbours``: those that sensed it when it started (a node may move or go down)."""
         to_ok = False
-        neighbours = s.neighbours
         for j, d, decodable in neighbours:
             rx = j.rx
             e = rx[0]
@@ -523,6 +571,8 @@ class DCF:
                     if e[0] is s:
                         del rx[k]
                         break
+            if j.down:
+                continue
             if e[1]:
                 j.eifs_until = 0.0
                 if j is to:

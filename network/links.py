@@ -16,17 +16,20 @@ import numpy as np
 from .sketch import DelaySketch
 
 QUEUE_FULL, RETRY_LIMIT, CHANNEL_LOSS, NO_ROUTE = "queue full", "retry limit", "channel loss", "no route"
-DROP_REASONS = (QUEUE_FULL, RETRY_LIMIT, CHANNEL_LOSS, NO_ROUTE)
+LINK_DOWN = "link down"  # queued on a link whose node went down or out of range (network.faults)
+DROP_REASONS = (QUEUE_FULL, RETRY_LIMIT, CHANNEL_LOSS, NO_ROUTE, LINK_DOWN)
 
 
 class Packet:
     """A network packet: ``size`` payload bytes of ``flow``, carrying an opaque ``payload``."""
 
-    __slots__ = ("flow", "seq", "size", "created", "payload", "hop", "enqueued", "retries", "price", "first_price", "mu")
+    __slots__ = ("flow", "seq", "size", "created", "payload", "route", "hop", "enqueued", "retries", "price", "first_price",
+                 "mu")
 
     def __init__(self, flow: "Flow", seq: int, size: int, created: float, payload: Any = None, mu: float = 0.0) -> None:
         self.flow, self.seq, self.size, self.created, self.payload = flow, seq, size, created, payload
-        self.hop = 0          # index of the link of flow.route being traversed
+        self.route = flow.route  # the links it follows: its flow's route when sent, or a relay's (network.faults)
+        self.hop = 0          # index of the link of ``route`` being traversed
         self.enqueued = 0.0   # when it entered the current link's queue
         self.retries = 0
         # header fields of the cross-layer algorithm: the sum of the congestion prices ν_l
@@ -77,6 +80,8 @@ class Flow:
     route: list["Link"] = field(default_factory=list)
     stats: Stats = field(default_factory=Stats)
     tag: Any = None  # owner's data (the co-simulation's flow)
+    via: list[str] | None = None  # the route it was given (None: shortest paths, recomputed when the network changes)
+    unreachable: list[list[float]] = field(default_factory=list)  # [from, to] with no route (to: inf while it lasts)
 
 
 class LossModel:
@@ -181,6 +186,7 @@ class Link:
 
     def __init__(self, index: int, src: str, dst: str, queue_limit: int = 50, loss: LossModel | None = None) -> None:
         self.index, self.src, self.dst = index, src, dst
+        self.up = True           # both nodes up and within range (network.faults)
         self.queue = DropTailQueue(queue_limit)
         self.loss = loss or LossModel()
         self.stats = Stats()     # per hop: sent = enqueued packets, delivered = hops completed

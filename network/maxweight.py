@@ -20,7 +20,7 @@ from __future__ import annotations
 from typing import Iterable
 
 from .conflict import conflict_graph
-from .links import CHANNEL_LOSS, Link, Packet
+from .links import CHANNEL_LOSS, RETRY_LIMIT, Link, Packet
 from .maxweight_sets import MaxWeightScheduler
 from .phy80211 import DATA_RATE, SHORT_RETRY_LIMIT, Timing
 
@@ -34,19 +34,39 @@ class MaxWeight:
         self.sim = network.sim
         self.weights = weights
         self.slot = slot if slot is not None else Timing(packet_size, data_rate).data
+        self._fixed_slot, self.packet_size, self.data_rate = slot is not None, packet_size, data_rate
         self.retry_limit = retry_limit
-        topo = network.topology
-        links = [(l.src, l.dst) for l in network.link_list]
-        self.conflict = conflict_graph(links, topo.positions, topo.cs_range)
-        self.scheduler = MaxWeightScheduler(self.conflict)
-        self.by_key = {(l.src, l.dst): l for l in network.link_list}
-        self.links = [self.by_key[k] for k in self.scheduler.links]  # conflict-graph order
-        self._memo: dict[tuple, list[Link]] = {}
+        self.topology_changed()
         self.retry: dict[Link, Packet] = {}     # a lost packet waits here for its link's next slot
         self.on_air: list[tuple[Link, Packet]] = []
         self.busy = False
         self.slots = 0
         self.airtime = 0.0
+
+    def topology_changed(self) -> None:
+        """The conflict graph of the links that are up now (network.faults): a schedule over them."""
+        net = self.net
+        topo = net.topology
+        up = [l for l in net.link_list if l.up]
+        self.conflict = conflict_graph([(l.src, l.dst) for l in up], topo.positions, topo.cs_range)
+        self.scheduler = MaxWeightScheduler(self.conflict)
+        self.by_key = {(l.src, l.dst): l for l in up}
+        self.links = [self.by_key[k] for k in self.scheduler.links]  # conflict-graph order
+        self._memo: dict[tuple, list[Link]] = {}
+
+    def drop_queued(self, link: Link, reason: str) -> None:
+        """Routing gave up on ``link``: its queued packets, and one waiting for a retry, are dropped."""
+        now = self.net.sim.now
+        packet = self.retry.pop(link, None)
+        if packet is not None:
+            self.net.hop_dropped(link, packet, reason)
+        while len(link.queue):
+            self.net.queue_dropped(link, link.queue.pop(now), reason)
+
+    def set_data_rate(self, rate: float) -> None:
+        self.data_rate = rate
+        if not self._fixed_slot:
+            self.slot = Timing(self.packet_size, rate).data
 
     def enqueued(self, link: Link) -> None:
         if not self.busy:
@@ -94,10 +114,10 @@ class MaxWeight:
         done, self.on_air = self.on_air, []
         net = self.net
         for link, packet in done:
-            if link.loss.lost():
+            if not link.up or link.loss.lost():  # (a link whose node went down or away: nobody received it)
                 packet.retries += 1
                 if packet.retries > self.retry_limit:
-                    net.hop_dropped(link, packet, CHANNEL_LOSS)
+                    net.hop_dropped(link, packet, CHANNEL_LOSS if link.up else RETRY_LIMIT)
                 else:
                     self.retry[link] = packet
             else:

@@ -55,7 +55,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cosim.adaptation.double_price import margin_from_prices, rate_from_price
-from cosim.adaptation.price_steps import RelativeStep, settle_time
+from cosim.adaptation.optimization import ProfiledDelay, QueueDelay, network_model
+from cosim.adaptation.price_steps import RelativeStep
+from cosim.analysis.settling import settle_time
 from cosim.federates.rti import Time
 from cosim.federates.series import DecimatedSeries
 
@@ -182,7 +184,6 @@ class CrossLayerFederate:
     def __init__(self, experiment, network_federate, loops: list[LoopState], utilities: list, trace=None,
                  model=None) -> None:
         from cosim.adaptation.double_price import price_scale
-        from cosim.adaptation.optimization import ProfiledDelay, QueueDelay, network_model
 
         a = experiment.adaptation
         self.params = a
@@ -281,9 +282,32 @@ class CrossLayerFederate:
     def receive(self, message, time: Time) -> None:
         raise RuntimeError("the cross-layer federate takes no messages")
 
+    def _state(self, link, t: float) -> LinkState:
+        """The state of ``link``; a link that a rerouting (network.events) brought into a route
+        starts at the model's price scale, with the mean capacity of the model's links, its
+        counters from now."""
+        s = self._by_link.get(link)
+        if s is None:
+            a = self.params
+            c = float(np.mean([x.c_model for x in self.links]))
+            s = LinkState(link, c_model=c, c_hat=c, stepper=RelativeStep(a.beta),
+                          phi=ProfiledDelay(float(self.bits)) if a.delay_model == "profiled" else QueueDelay(float(self.bits)),
+                          counters=(link.stats.sent, link.stats.delivered, link.service_time, t))
+            s.nu = s.nu_unit = s.stamp = link.price = link.nu = self.nu0 * a.start_scale
+            s.delay_samples, s.delay_sum = link.stats.delivered, link.stats.delay_sum
+            self.links.append(s)
+            self._by_link[link] = s
+            if self._neighbours is not None:
+                self._neighbours.append([])
+        return s
+
     def time_advance_grant(self, time: Time) -> None:
         t = time[0]
         self.network_federate.measure_delays(t, self.params.window)
+        for flow in self.flows:  # routes change when the network does (network.events)
+            for link in flow.net_flow.route:
+                if link not in self._by_link:
+                    self._state(link, t)
         for state in self.links:
             self._update_link(state, t)
         if self._neighbours is not None:
@@ -309,6 +333,8 @@ class CrossLayerFederate:
         size (:class:`RelativeStep`: from any start the price moves by a factor per update).
         """
         link = s.link
+        if t <= s.counters[3]:
+            return  # (a link just brought into a route: nothing measured yet)
         # delivered hops over the service time of all (a packet the MAC gave up on cost
         # service time and delivered nothing: drops lower the capacity the link has)
         now = (link.stats.sent, link.stats.delivered, link.service_time, t)
@@ -349,13 +375,16 @@ class CrossLayerFederate:
                 # gives the source's own link all of ĉ_l as margin — and no more than that
                 # (anti-windup: beyond it μ_f buys no margin)
                 lp.echo_used[name] = stamp
+                if not flow.net_flow.route:
+                    continue  # no route now (network.events): nothing to price
                 first = self._by_link[flow.net_flow.route[0]]
                 unit = first.link.price / abs(float(first.phi.dphi(first.c_hat)))  # (the price it stamps: > 0)
                 lp.mu[name] = min(unit, lp.steppers[name](lp.mu[name], flow.violation_echoed, unit))
             flow.mu = lp.mu[name]
         # κ_h: the sensor path price read at the controller + the control path price: its
         # first hop's (the controller's own link, now) and the rest echoed by the plant
-        lp.kappa = (sensor.price_at_dst or 0.0) + control.net_flow.route[0].price + (control.price_echoed or 0.0)
+        own = control.net_flow.route[0].price if control.net_flow.route else 0.0
+        lp.kappa = (sensor.price_at_dst or 0.0) + own + (control.price_echoed or 0.0)
         u = lp.utility
         lp.rate = rate_from_price(u, lp.kappa, getattr(u, "z_min", 0.0), getattr(u, "z_max", math.inf))
         lp.policy.set_rate(lp.rate, self.bits)

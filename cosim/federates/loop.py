@@ -32,6 +32,8 @@ the controller's feedthrough D_d(T_k) is solved in closed form from the IPESH re
 
 from __future__ import annotations
 
+from bisect import bisect_right
+
 from typing import Callable
 
 from cosim.fmu.instance import FMUModel
@@ -49,16 +51,29 @@ class LoopRecord:
     tracking error exactly, the samples (t, r, y, T) as a :class:`~cosim.federates.series.DecimatedSeries`
     (all of them up to 16,384, then every stride-th) for the plots and the median sampling time."""
 
-    def __init__(self, name: str, metrics_from: float) -> None:
+    def __init__(self, name: str, metrics_from: float, breaks: list[float] = ()) -> None:
         self.name = name
         self.metrics_from = metrics_from
         self.series = DecimatedSeries(("t", "r", "y", "T"))
         self.t, self.r, self.y, self.T = self.series.columns
         self.abs_error_time = 0.0  # ∫|r − y| dt after metrics_from, e held over each step
         self.time = 0.0
+        # the network's event instants (network.events): the worst |r − y| from each to the next
+        self.breaks = list(breaks)
+        self.worst = [0.0] * len(self.breaks)
+        self.error_time = [[0.0, 0.0] for _ in self.breaks]  # ∫|r − y| dt and its time, from each to the next
 
     def add(self, t: float, r: float, y: float, T: float) -> None:
         self.series.add(t, r, y, T)
+        if self.breaks:
+            k = bisect_right(self.breaks, t) - 1
+            if k >= 0:
+                e = abs(r - y)
+                if e > self.worst[k]:
+                    self.worst[k] = e
+                acc = self.error_time[k]
+                acc[0] += e * T
+                acc[1] += T
         if t >= self.metrics_from:
             self.abs_error_time += abs(r - y) * T
             self.time += T

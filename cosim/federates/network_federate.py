@@ -122,12 +122,16 @@ class NetworkFederate:
 
 def flow_stats(flow: Flow) -> dict:
     d = flow.delays
+    net_flow = getattr(flow, "net_flow", None)
+    unreachable = getattr(net_flow, "unreachable", None)
+    extra = {"unreachable": [[a, None if b == math.inf else b] for a, b in unreachable]} if unreachable else {}
     return {
         "name": flow.name, "loop": flow.loop, "src": flow.src, "dst": flow.dst, "path": list(flow.path),
         "sent": flow.sent, "delivered": flow.delivered, "dropped_by_reason": dict(sorted(flow.dropped.items())),
         "delay_sum": d.sum,                  # compensated (math.fsum by blocks)
         "delay_p95": d.quantile(0.95),       # within 0.1 % of numpy.percentile (network.sketch)
         "delay_max": d.max,
+        **extra,  # [from, to] without a route (network.events; to null: until the end)
     }
 
 
@@ -316,7 +320,27 @@ class PacketFederate(HeaderFederate):
         mac = self.network.mac
         return mac.airtime_fraction(now) * now if hasattr(mac, "airtime_fraction") else mac.airtime
 
+    events: list[dict] | None = None  # network.events as they happened, with the flows' losses by then
+
+    def schedule_events(self, faults: list, detection: float, write=None) -> None:
+        """Put the experiment's network events on the network's kernel; each change (and each
+        rerouting) is logged with every flow's packets lost by then, and written by ``write``."""
+        from network.faults import schedule
+
+        self.events = []
+
+        def on_event(t: float, kind: str, detail: dict) -> None:
+            row = {"t": t, "kind": kind, **detail, "lost": [f.lost for f in self.flows]}
+            self.events.append(row)
+            if write is not None:
+                write(t, row)
+
+        schedule(self.network, faults, detection, on_event)
+
     def summary(self, duration: float) -> dict:
         from network.report import network_summary
 
-        return network_summary(self.network, duration)
+        summary = network_summary(self.network, duration)
+        if self.events is not None:
+            summary["events"] = self.events
+        return summary

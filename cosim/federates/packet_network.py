@@ -49,6 +49,50 @@ def mac_options(spec: PacketNetwork, adaptive: bool = False) -> dict[str, Any]:
     return {"weights": weights, "retry_limit": m.retry_limit, "packet_size": spec.packet_size, "data_rate": spec.capacity}
 
 
+def network_faults(experiment: Experiment, stream: int) -> list:
+    """The experiment's ``network.events`` as :class:`network.faults.Fault` (loss bursts drawn
+    from their own seeded streams, per event and link)."""
+    from network.faults import Fault
+
+    faults = []
+    for i, e in enumerate(experiment.network.events):
+        kind = e.kind
+        if kind in ("down", "up"):
+            faults.append(Fault(e.at, kind, node=getattr(e, kind)))
+        elif kind == "move":
+            (node, position), = e.move.items()
+            faults.append(Fault(e.at, "move", node=node, position=position))
+        elif kind == "capacity":
+            faults.append(Fault(e.at, "rate", rate=e.capacity, until=e.until))
+        else:
+            ends = e.link_nodes()
+            links = None if ends is None else ((ends[0], ends[1]),) + (((ends[1], ends[0]),) if ends[2] else ())
+            make = loss_factory(experiment.network.model_copy(update={"loss": e.loss}), experiment.seed, stream)
+            spawn = make or (lambda link: LossModel())
+            faults.append(Fault(e.at, "loss", links=links, until=e.until,
+                                loss=lambda link, _i=i, _make=spawn: _make(_Indexed(link, 1000 * (_i + 1) + link.index))))
+    return faults
+
+
+def event_instants(network: dict, duration: float) -> list[float]:
+    """The instants the network changes at (``network.events``, a plain dict as the trace
+    records it): each event and each end of a loss burst or rate change, sorted, within the
+    run. The report's event intervals run from one to the next."""
+    times = set()
+    for e in network.get("events") or ():
+        times.add(e["at"])
+        if e.get("until") is not None:
+            times.add(e["until"])
+    return sorted(t for t in times if t < duration)
+
+
+class _Indexed:
+    """A link seen under another index: a burst's loss stream apart from the link's own."""
+
+    def __init__(self, link, index: int) -> None:
+        self.link, self.index = link, index
+
+
 def build_network(experiment: Experiment, stream: int) -> Network:
     """The network of a packet-network experiment; ConfigError names what does not fit."""
     spec = experiment.network

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from cosim.errors import CosimError
+from cosim.output.plots import mark_events
 from cosim.output.trace import LOOP_TOPIC
 
 ADAPTATION_TOPIC = "/adaptation/loops"
@@ -231,6 +232,7 @@ def write_figures(run: Run, out: Path) -> list[Path]:
     stem = file_stem(run.name)
     names = [n for n in (lp["name"] for lp in run.report["loops"]) if n in run.loops]
     colors = {n: f"C{i % 10}" for i, n in enumerate(names)}
+    events = run.report.get("events") or []  # the network's (network.events)
     written = []
 
     def save(fig, suffix: str) -> None:
@@ -250,6 +252,7 @@ def write_figures(run: Run, out: Path) -> list[Path]:
         ax.set_ylabel("y")
         ax.legend(loc="upper right", fontsize=8)
     axes[-1, 0].set_xlabel("time [s]")
+    mark_events(axes[:, 0], events)
     fig.suptitle(f"{run.name}: plant outputs and reference")
     save(fig, "outputs")
 
@@ -265,6 +268,7 @@ def write_figures(run: Run, out: Path) -> list[Path]:
     ax.set_ylabel("[s]")
     ax.set_title(f"{run.name}: sampling time" + (" T_h and delay requirement D_h" if run.adaptation else " T_h"))
     ax.legend(fontsize=8, ncol=2)
+    mark_events([ax], events)
     save(fig, "sampling_time")
 
     delayed = [nm for nm in names if nm in run.adaptation and "delay_sensor" in run.adaptation[nm]]
@@ -280,6 +284,7 @@ def write_figures(run: Run, out: Path) -> list[Path]:
             ax.set_ylabel("delay [s]")
             ax.legend(loc="upper right", fontsize=8)
         axes[-1, 0].set_xlabel("time [s]")
+        mark_events(axes[:, 0], events)
         fig.suptitle(f"{run.name}: end-to-end delay of each loop's flows")
         save(fig, "delays")
     return written

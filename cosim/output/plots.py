@@ -76,10 +76,22 @@ def write_plots(records: list[LoopRecord], out: Path, report: dict, burst: tuple
     series = [thin(rec) for rec in records]
     end = report.get("simulated") or max(float(rec.t[-1]) for rec in records if rec.t)
     _outputs(plt, records, series, out, end, report.get("metrics_from") or end / 10, burst)
-    _tracking_error(plt, records, series, out)
-    _sampling_time(plt, records, series, out, report.get("adaptation"), timelines.adaptation)
+    events = report.get("events") or []
+    _tracking_error(plt, records, series, out, events)
+    _sampling_time(plt, records, series, out, report.get("adaptation"), timelines.adaptation, events)
     if timelines.network is not None and len(timelines.network.series) >= 2:
-        _network(plt, timelines.network, out, report["network"])
+        _network(plt, timelines.network, out, report["network"], events)
+
+
+def mark_events(axes, events: list[dict]) -> None:
+    """The network's events (report.json ``events``) as dotted verticals, named on the first axes."""
+    for i, ax in enumerate(axes):
+        for e in events:
+            ax.axvline(e["t"], color="0.4", ls=":", lw=0.8)
+            if i == 0:
+                what = e.get("node") or ("every link" if e["kind"] in ("loss", "loss end") and not e.get("links") else "")
+                ax.annotate(f"{e['kind']} {what}".strip(), (e["t"], 1.0), xycoords=("data", "axes fraction"),
+                            fontsize=7, rotation=90, va="top", ha="right", color="0.3")
 
 
 def _outputs(plt, records, series, out: Path, end: float, P: float, burst) -> None:
@@ -119,7 +131,7 @@ def _outputs(plt, records, series, out: Path, end: float, P: float, burst) -> No
     plt.close(fig)
 
 
-def _tracking_error(plt, records, series, out: Path) -> None:
+def _tracking_error(plt, records, series, out: Path, events: list[dict] = ()) -> None:
     fig, ax = plt.subplots(figsize=(9, 3.2))
     for rec, (t, r, y, _) in zip(records, series):
         ax.plot(t, np.abs(r - y), lw=0.8, label=rec.name)
@@ -127,12 +139,14 @@ def _tracking_error(plt, records, series, out: Path) -> None:
     ax.set_ylabel("|r − y|")
     ax.set_title("Tracking error |r − y|")
     ax.legend(fontsize=8)
+    mark_events([ax], events)
     fig.tight_layout()
     fig.savefig(out / "tracking_error.png", dpi=110)
     plt.close(fig)
 
 
-def _sampling_time(plt, records, series, out: Path, adaptation: dict | None, history: dict[str, DecimatedSeries]) -> None:
+def _sampling_time(plt, records, series, out: Path, adaptation: dict | None, history: dict[str, DecimatedSeries],
+                   events: list[dict] = ()) -> None:
     """T_h per loop; for adaptive loops D_h over time (or its final value) and the model's optimum of W."""
     fig, ax = plt.subplots(figsize=(9, 3.6))
     optimum = (((adaptation or {}).get("model") or {}).get("W") or {}).get("T") or {}
@@ -163,11 +177,12 @@ def _sampling_time(plt, records, series, out: Path, adaptation: dict | None, his
     ax.set_title("Sampling time T_h" + (", delay requirement D_h and the model's optimum" if adaptation else ""))
     ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
+    mark_events([ax], events)
     fig.savefig(out / "sampling_time.png", dpi=110)
     plt.close(fig)
 
 
-def _network(plt, windows: NetworkWindows, out: Path, network: dict) -> None:
+def _network(plt, windows: NetworkWindows, out: Path, network: dict, events: list[dict] = ()) -> None:
     """Per-flow delay and loss per window, and the channel's load, over the run."""
     t = np.asarray(windows.column("t"))
     mid, width = (t[1:] + t[:-1]) / 2, np.diff(t)
@@ -209,5 +224,6 @@ def _network(plt, windows: NetworkWindows, out: Path, network: dict) -> None:
     axes[2].legend(fontsize=7)
     fig.suptitle(f"Network per {np.median(width):g} s window: delay and loss of each flow, channel load")
     fig.tight_layout()
+    mark_events(axes, events)
     fig.savefig(out / "network.png", dpi=110)
     plt.close(fig)

@@ -21,6 +21,7 @@ from typing import Any
 from cosim.errors import ConfigError
 from cosim.federates.loop import LoopRecord
 from cosim.federates.monitor import WINDOWS_TOPIC, NetworkWindows
+from cosim.federates.packet_network import event_instants
 from cosim.federates.series import DecimatedSeries
 from cosim.output.plots import PLOTS, Timelines, first_burst
 from cosim.output.report import build_report, report_header, write_report
@@ -37,7 +38,10 @@ def read_trace(path: str | Path) -> tuple[dict, list[LoopRecord], dict, dict, Ti
     f, reader = open_trace(path, "trace")
     with f:
         experiment = recorded_experiment(reader, path, "trace")
-        records = {LOOP_TOPIC.format(lp["name"]): LoopRecord(lp["name"], metrics_from=experiment["reference"]["period"])
+        network = experiment["network"]
+        breaks = event_instants(network, experiment["duration"]) if network["kind"] == "packet" else []
+        records = {LOOP_TOPIC.format(lp["name"]): LoopRecord(lp["name"], metrics_from=experiment["reference"]["period"],
+                                                             breaks=breaks)
                    for lp in experiment["loops"]}
         timelines = Timelines()
         stats = status = None

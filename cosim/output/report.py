@@ -90,7 +90,7 @@ def build_report(header: dict, records: list[LoopRecord], stats: dict, simulated
         })
     capacity = header["capacity"]
     bits = 8 * header["packet_size"] * sum(f["sent"] for f in flows)
-    extra = {k: v for k, v in stats.items() if k not in ("t", "kind", "flows")}
+    extra = {k: v for k, v in stats.items() if k not in ("t", "kind", "flows", "events")}
     report = {
         "experiment": header["experiment"],
         "status": status,
@@ -109,11 +109,45 @@ def build_report(header: dict, records: list[LoopRecord], stats: dict, simulated
             **extra,
         },
     }
+    if "events" in stats:
+        report["events"] = event_summary(stats["events"], flows, records, simulated)
     if adaptation is not None:
         report["adaptation"] = adaptation
     if models:  # third-party plants: the operating point and the linear model they ran with
         report["models"] = models
     return report
+
+
+def event_summary(events: list[dict], flows: list[dict], records: list[LoopRecord], simulated: float) -> list[dict]:
+    """Per network event (network.events, and where a loss burst or a rate change ends), over
+    the interval to the next one: the reroutings in it, packets lost, and per loop the worst
+    |r − y| and when its sampling time settled again (within ±5 % of where it ended up in the
+    interval; s after the event; null: it had not), and its mean |r − y| over the interval."""
+    from cosim.analysis.settling import settle_time
+
+    totals = [sum(f["dropped_by_reason"].values()) for f in flows]
+    changes = [e for e in events if e["kind"] != "reroute"]
+    out = []
+    for i, e in enumerate(changes):
+        later = [x for x in changes[i + 1:] if x["t"] > e["t"]]
+        end = later[0]["t"] if later else simulated
+        lost_then = later[0]["lost"] if later else totals
+        loops = {}
+        for rec in records:
+            worst = [w for b, w in zip(rec.breaks, rec.worst) if e["t"] <= b < end]
+            acc = [a for b, a in zip(rec.breaks, rec.error_time) if e["t"] <= b < end]
+            err, time = sum(a[0] for a in acc), sum(a[1] for a in acc)
+            t = np.asarray(rec.t)
+            inside = (t >= e["t"]) & (t < end)
+            settled = settle_time(t[inside], np.asarray(rec.T)[inside]) if inside.any() else None
+            loops[rec.name] = {"worst_error": _num(max(worst)) if worst else None,
+                               "mean_error": _num(err / time) if time > 0 else None,
+                               "settled_after": _num(settled - e["t"]) if settled is not None else None}
+        reroutes = [{k: v for k, v in x.items() if k not in ("kind", "lost")} for x in events
+                    if x["kind"] == "reroute" and e["t"] <= x["t"] < end]
+        out.append({"t": e["t"], "kind": e["kind"], **{k: v for k, v in e.items() if k not in ("t", "kind", "lost")},
+                    "to": _num(end), "reroutes": reroutes, "lost": int(sum(lost_then) - sum(e["lost"])), "loops": loops})
+    return out
 
 
 def _fmt(x: Any, spec: str = ".4g") -> str:
@@ -157,6 +191,17 @@ def report_markdown(report: dict[str, Any]) -> str:
                       f"conflict graph, MAC {model['mac']}); its optimum: W^l T = "
                       + ", ".join(_fmt(x) for x in model["Wl"]["T"].values()) + " s; W T = "
                       + ", ".join(_fmt(x) for x in model["W"]["T"].values()) + " s."]
+    if report.get("events"):
+        names = [lp["name"] for lp in report["loops"]]
+        lines += ["", "Network events (each to the next; worst |r − y| and when T settled again, s after the event):", "",
+                  "| t [s] | event | to [s] | reroutes | lost | " + " | ".join(f"{n}: worst, settled" for n in names) + " |",
+                  "|---:|---|---:|---:|---:|" + "---|" * len(names)]
+        for e in report["events"]:
+            what = e.get("node") or ("every link" if e["kind"].startswith("loss") and not e.get("links") else
+                                     ", ".join(e.get("links") or []) or _fmt(e.get("rate")))
+            cells = [f"{_fmt(v['worst_error'])}, {_fmt(v['settled_after'])}" for v in (e["loops"][n] for n in names)]
+            lines.append(f"| {e['t']:g} | {e['kind']} {what} | {_fmt(e['to'])} | {len(e['reroutes'])} | {e['lost']} | "
+                         + " | ".join(cells) + " |")
     lines += ["", "![outputs](outputs.png)", "", "![tracking error](tracking_error.png)", "", "![sampling time](sampling_time.png)", "",
               "![network](network.png)", ""]
     return "\n".join(lines)

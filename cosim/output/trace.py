@@ -64,6 +64,23 @@ PACKET_SCHEMA = {
 }
 PACKET_FORMAT = b'{"t":%r,"event":"%s","flow":"%s","seq":%d,"delay":%r,"reason":"%s","link":"%s"}'
 
+EVENTS_TOPIC = "/network/events"
+EVENTS_SCHEMA = {
+    "title": "cosim.NetworkEvent",
+    "description": "A change of the network (network.events) or a rerouting after one, as it happened",
+    "type": "object",
+    "properties": {
+        "t": {"type": "number"},
+        "kind": {"enum": ["down", "up", "move", "loss", "loss end", "rate", "reroute"]},
+        "node": {"type": "string"}, "position": {"type": "array"},
+        "links": {"type": ["array", "null"], "description": "loss: the links of the burst (null: every link)"},
+        "until": {"type": ["number", "null"]}, "rate": {"type": ["number", "null"]},
+        "flows": {"type": "object", "description": "reroute: the flows whose path changed, with their new paths"},
+        "unreachable": {"type": "array", "description": "reroute: the flows left without a route"},
+        "lost": {"type": "array", "items": {"type": "integer"}, "description": "packets each flow had lost by then"},
+    },
+    "required": ["t", "kind", "lost"],
+}
 STATS_TOPIC = "/network/stats"
 STATUS_TOPIC = "/run/status"
 

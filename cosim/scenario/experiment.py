@@ -303,6 +303,50 @@ class MaxWeightOptions(Strict):
     retry_limit: Annotated[int, Field(ge=0, le=255)] = 7
 
 
+class NetworkEvent(Strict):
+    """A change of the network at ``at`` s (``network.faults``): exactly one of ``down`` /
+    ``up`` (a node's radio goes off / on), ``move`` ({node: [x, y]}, m), ``loss`` (a burst of
+    the loss model on ``link`` — ``a-b`` both directions, ``a->b`` one — or on every link,
+    until ``until``), ``capacity`` (the data rate [bit/s] from ``at``, until ``until`` or for
+    good). Routing learns of a down, up or move ``network.route_detection`` s later."""
+
+    at: NonNegativeFloat
+    until: PositiveFloat | None = None
+    down: Name | None = None
+    up: Name | None = None
+    move: Annotated[dict[Name, tuple[FiniteFloat, FiniteFloat]], Field(min_length=1, max_length=1)] | None = None
+    loss: Loss | None = None
+    link: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.]+(-|->)[A-Za-z0-9_.]+$")] | None = None
+    capacity: PositiveFloat | None = None
+
+    @model_validator(mode="after")
+    def _one_change(self) -> "NetworkEvent":
+        given = [k for k in ("down", "up", "move", "loss", "capacity") if getattr(self, k) is not None]
+        if len(given) != 1:
+            raise ValueError(f"give exactly one of down, up, move, loss, capacity (got {', '.join(given) or 'none'})")
+        if self.loss is not None and self.until is None:
+            raise ValueError("a loss burst needs until: the time it ends [s]")
+        if self.until is not None and given[0] not in ("loss", "capacity"):
+            raise ValueError(f"until: only a loss burst or a capacity change ends; {given[0]} lasts until another event")
+        if self.until is not None and self.until <= self.at:
+            raise ValueError(f"until ({self.until:g} s) must be after at ({self.at:g} s)")
+        if self.link is not None and self.loss is None:
+            raise ValueError("link: names the link of a loss burst")
+        return self
+
+    @property
+    def kind(self) -> str:
+        return next(k for k in ("down", "up", "move", "loss", "capacity") if getattr(self, k) is not None)
+
+    def link_nodes(self) -> tuple[str, str, bool] | None:
+        """(a, b, both directions) of ``link``."""
+        if self.link is None:
+            return None
+        both = "->" not in self.link
+        a, b = self.link.split("-" if both else "->")
+        return a, b, both
+
+
 class PacketNetwork(NetworkBase):
     """The packet-level wireless network: topology, routes, queues, a MAC, loss.
 
@@ -321,6 +365,8 @@ class PacketNetwork(NetworkBase):
     routes: dict[str, Annotated[list[str], Field(min_length=2)]] = Field(default_factory=dict)
     dcf: DCFOptions = DCFOptions()
     maxweight: MaxWeightOptions = MaxWeightOptions()
+    events: list[NetworkEvent] = Field(default_factory=list)
+    route_detection: NonNegativeFloat = 1.0  # [s] until routing learns of a node down, up or moved
 
     @model_validator(mode="after")
     def _ranges(self) -> "PacketNetwork":
@@ -348,6 +394,13 @@ class Ns3Network(PacketNetwork):
         if self.mac != "dcf":
             raise ValueError(f"mac {self.mac!r}: ns-3 runs IEEE 802.11 DCF; expected mac: dcf")
         return self
+
+    @field_validator("events")
+    @classmethod
+    def _no_events_yet(cls, v: list) -> list:
+        if v:
+            raise ValueError("the ns-3 backend has no network events yet; expected none (kind: packet has them)")
+        return v
 
 
 Network = Annotated[Union[IdealNetwork, FixedNetwork, PacketNetwork, Ns3Network], Field(discriminator="kind")]

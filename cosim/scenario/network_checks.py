@@ -111,6 +111,51 @@ def name_problem(experiment: Experiment):
         src, dst = flows[name]
         if path[0] != src or path[-1] != dst:
             return at, f"route {path} must start at {src!r} and end at {dst!r} (the flow's ends)", None
+    return event_problem(experiment, is_node, shown)
+
+
+def event_problem(experiment: Experiment, is_node, shown: str):
+    """The first ``network.events`` entry that names no node, falls outside the run, or
+    contradicts another (a node down twice, up while up; loss bursts or rate changes that
+    overlap on the same links), as :func:`name_problem`."""
+    events = experiment.network.events
+    down: set[str] = set()
+    bursts: list[tuple[int, float, float, frozenset | None]] = []
+    rates: list[tuple[int, float, float]] = []
+    for i, e in sorted(enumerate(events), key=lambda ie: (ie[1].at, ie[0])):
+        at = ("network", "events", i)
+        kind = e.kind
+        if e.at >= experiment.duration:
+            return at + ("at",), f"{e.at:g} s is not within the run (duration {experiment.duration:g} s)", None
+        nodes = {"down": [e.down], "up": [e.up], "move": list(e.move or ())}.get(kind, [])
+        ends = e.link_nodes()
+        if ends is not None:
+            nodes = list(ends[:2])
+        for node in nodes:
+            if not is_node(node):
+                field = "link" if ends is not None else kind
+                return at + (field,), f"{node!r} is not a node of network.topology (nodes: {shown})", None
+        if kind == "down":
+            if e.down in down:
+                return at + ("down",), f"{e.down!r} is already down at {e.at:g} s (bring it up first)", None
+            down.add(e.down)
+        elif kind == "up":
+            if e.up not in down:
+                return at + ("up",), f"{e.up!r} is not down at {e.at:g} s (an up event follows its down)", None
+            down.discard(e.up)
+        elif kind == "loss":
+            links = None if ends is None else frozenset([(ends[0], ends[1])] + ([(ends[1], ends[0])] if ends[2] else []))
+            for j, a, b, other in bursts:
+                if a < e.until and e.at < b and (links is None or other is None or links & other):
+                    return at + ("at",), (f"this loss burst [{e.at:g}, {e.until:g}] s overlaps network.events.{j}'s "
+                                          f"[{a:g}, {b:g}] s on the same links"), None
+            bursts.append((i, e.at, e.until, links))
+        elif kind == "capacity":
+            for j, a, b in rates:
+                if e.at < b:
+                    return at + ("at",), (f"this capacity change at {e.at:g} s falls within network.events.{j}'s, "
+                                          f"which lasts until {b:g} s"), None
+            rates.append((i, e.at, e.until if e.until is not None else e.at))  # (a step for good: a later one replaces it)
     return None
 
 

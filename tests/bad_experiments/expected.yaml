@@ -86,6 +86,9 @@ net_route_missing_link.yaml:
   error: 'network.routes.loop1/sensor: route ''n1'' -> ''n4'': no link ''n1'' -> ''n3'' (400 m apart, range 250 m)'
 net_unroutable_pair.yaml:
   error: 'loops.0: no route from ''n1'' to ''n4'': they are not connected within the 250 m transmission range'
+range_adaptation_start_unknown.yaml:
+  error: "adaptation.start: expected 'model' or 'cold', got 'warm'"
+  line: 42
 range_adaptive_period_outside_bounds.yaml:
   error: 'loops.0.sampling: period 0.05 must lie in [min_period 0.1, max_period 0.4]'
   line: 30
@@ -94,6 +97,9 @@ range_burst_longer_than_every.yaml:
   line: 26
 range_cs_below_tx.yaml:
   error: 'network: cs_range (100.0 m) must be >= tx_range (250.0 m)'
+range_event_beyond_duration.yaml:
+  error: 'network.events.0.at: 200 s is not within the run (duration 180 s)'
+  line: 15
 range_loss_above_one.yaml:
   error: 'network.loss: expected a number < 1.0, got 1.5'
   line: 12
@@ -106,9 +112,18 @@ range_negative_period.yaml:
 range_negative_update_period.yaml:
   error: 'adaptation.update_period: expected a number > 0'
   line: 20
+range_phase_beyond_period.yaml:
+  error: "loops.0.sampling: phase 0.02 s must lie in [0, period 0.0125): the offset of the loop's instants"
+  line: 46
 range_queue_limit_zero.yaml:
   error: 'network.queue_limit: expected a number >= 1, got 0'
   line: 17
+range_start_scale_negative.yaml:
+  error: 'adaptation.start_scale: expected a number > 0.0, got -4'
+  line: 42
+range_start_scale_zero.yaml:
+  error: 'adaptation.start_scale: expected a number > 0.0, got 0'
+  line: 42
 range_zero_duration.yaml:
   error: 'duration: expected a number > 0.0, got 0'
   line: 3
@@ -121,6 +136,18 @@ range_zero_reference_period.yaml:
 ref_adaptive_needs_packet_network.yaml:
   error: 'loops.0.sampling.policy: adaptive sampling needs the prices of a packet network'
   line: 21
+ref_event_down_twice.yaml:
+  error: 'network.events.1.down: ''n6'' is already down at 90 s'
+  line: 17
+ref_event_overlapping_loss.yaml:
+  error: 'network.events.1.at: this loss burst [80, 100] s overlaps network.events.0''s [60, 90] s'
+  line: 17
+ref_event_unknown_node.yaml:
+  error: 'network.events.0.down: ''n33'' is not a node of network.topology'
+  line: 15
+ref_event_up_before_down.yaml:
+  error: 'network.events.0.up: ''n6'' is not down at 60 s'
+  line: 15
 ref_missing_node.yaml:
   error: 'loops.0.controller.node: required on a packet network'
   line: 38
@@ -177,6 +204,9 @@ type_duration_nan.yaml:
 type_duration_string.yaml:
   error: 'duration: expected a number, got ''10s'''
   line: 3
+type_event_two_changes.yaml:
+  error: 'network.events.0: give exactly one of down, up, move, loss, capacity (got down, up)'
+  line: 15
 type_loops_mapping.yaml:
   error: 'loops: expected a list, got {'
   line: 8
@@ -228,15 +258,3 @@ unknown_key_perod.yaml:
 unknown_key_top_level.yaml:
   error: '(top level): unknown key ''durration'' (did you mean ''duration''?)'
   line: 3
-range_adaptation_start_unknown.yaml:
-  error: "adaptation.start: expected 'model' or 'cold', got 'warm'"
-  line: 42
-range_start_scale_zero.yaml:
-  error: 'adaptation.start_scale: expected a number > 0.0, got 0'
-  line: 42
-range_start_scale_negative.yaml:
-  error: 'adaptation.start_scale: expected a number > 0.0, got -4'
-  line: 42
-range_phase_beyond_period.yaml:
-  error: "loops.0.sampling: phase 0.02 s must lie in [0, period 0.0125): the offset of the loop's instants"
-  line: 46

@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.adaptation.price_steps import RelativeStep, settle_time
+from cosim.adaptation.price_steps import RelativeStep
+from cosim.analysis.settling import settle_time
 from cosim.scenario.loading import load_experiment
 from cosim.run import build, load_models, simulate
 from network.analysis import bianchi

@@ -1,0 +1,75 @@
+"""network.events in cosim run: the paper's grid with the middle row's relay n6 down and
+back, a loss burst, the report's per-event record, replay and determinism."""
+
+import json
+from pathlib import Path
+
+import pytest
+import yaml
+
+from cosim.cli import main
+from cosim.errors import ConfigError
+from cosim.scenario.loading import load_experiment
+
+ROOT = Path(__file__).resolve().parents[2]
+GRID = ROOT / "experiments" / "paper" / "grid_optimal.yaml"
+
+
+def grid_with_events(tmp_path: Path, events: list[dict], duration: float = 30.0) -> Path:
+    d = yaml.safe_load(GRID.read_text())
+    d["duration"] = duration
+    d["network"]["events"] = events
+    path = tmp_path / "grid_events.yaml"
+    path.write_text(yaml.safe_dump(d))
+    return path
+
+
+def run(path: Path, out: Path) -> dict:
+    assert main(["run", str(path), "-q", "--out", str(out)]) == 0
+    return json.loads((out / "report.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def n6_down(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("events")
+    path = grid_with_events(tmp, [{"at": 8, "down": "n6"}, {"at": 16, "up": "n6"},
+                                  {"at": 22, "until": 25, "loss": {"model": "bernoulli", "p": 0.9}, "link": "n1-n2"}])
+    return tmp, path, run(path, tmp / "a")
+
+
+def test_the_middle_row_reroutes_around_its_dead_relay_and_back(n6_down):
+    """n6 (on loop 2's row: n5 → n6 → n7 → n8) goes down at 8 s: a second later routing
+    sends loop 2 around it, the other loops keep their rows; n6 is back at 16 s and so is
+    the route at 17 s. Every loop's output stays bounded; every packet is accounted for."""
+    _, _, report = n6_down
+    assert report["status"] == "completed"
+    down, up, burst, end = report["events"]
+    assert (down["kind"], down["node"], down["t"], down["to"]) == ("down", "n6", 8.0, 16.0)
+    (reroute,) = down["reroutes"]
+    assert reroute["t"] == 9.0 and set(reroute["flows"]) == {"loop2/sensor", "loop2/control"}
+    assert all("n6" not in path for path in reroute["flows"].values()) and not reroute["unreachable"]
+    assert up["reroutes"][0]["flows"] == {"loop2/sensor": ["n5", "n6", "n7", "n8"], "loop2/control": ["n8", "n7", "n6", "n5"]}
+    assert (burst["kind"], burst["until"], burst["to"], end["kind"]) == ("loss", 25.0, 25.0, "loss end")
+    assert down["lost"] > 0 and burst["lost"] > 0
+    for e in report["events"]:
+        assert set(e["loops"]) == {"loop1", "loop2", "loop3"}
+        assert all(v["worst_error"] is not None and v["worst_error"] < 2.0 for v in e["loops"].values())
+    flows = report["network"]["flows"]
+    assert sum(f["sent"] for f in flows) == sum(f["delivered"] + f["dropped"] for f in flows) + report["network"]["in_network"]
+    assert any(f["dropped_by_reason"].get("link down") for f in flows if f["loop"] == "loop2")
+
+
+def test_the_events_replay_and_repeat(n6_down, tmp_path):
+    tmp, path, report = n6_down
+    assert main(["replay", str(tmp / "a" / "trace.mcap"), "--out", str(tmp_path / "replay")]) == 0
+    assert (tmp_path / "replay" / "report.json").read_bytes() == (tmp / "a" / "report.json").read_bytes()
+    assert run(path, tmp_path / "again") == report
+
+
+def test_events_are_checked_against_the_experiment():
+    with pytest.raises(ConfigError, match=r"network.events.0.down: 'n13' is not a node"):
+        load_experiment(GRID, ["network.events=[{at: 5, down: n13}]"])
+    with pytest.raises(ConfigError, match=r"network.events.0.at: 500 s is not within the run"):
+        load_experiment(GRID, ["network.events=[{at: 500, down: n6}]"])
+    with pytest.raises(ConfigError, match="no network events yet"):
+        load_experiment(GRID, ["network.kind=ns3", "network.events=[{at: 5, down: n6}]"])

@@ -215,6 +215,7 @@ class CrossLayerFederate:
         self.nu0 = price_scale(model, utilities)
         self._start_prices(experiment, utilities)
         self._neighbours = None
+        self._network_seen = self._network_now()  # the topology and which links are up, to see them change
         if a.neighbour_prices in ("on", "auto"):
             nb = model.conflict
             index = {(s.link.src, s.link.dst): i for i, s in enumerate(self.links)}
@@ -301,13 +302,35 @@ class CrossLayerFederate:
                 self._neighbours.append([])
         return s
 
+    def _network_now(self) -> tuple:
+        return (id(getattr(self.net, "topology", None)), tuple(getattr(s.link, "up", True) for s in self.links))
+
+    def _conflicts_now(self, topology) -> None:
+        """Each link's conflict neighbourhood on the network as it is now (a node moved, went
+        down or came up: network.events), under the model's interference model; links that
+        are down have none and are in none."""
+        from network.conflict import conflict_graph
+
+        up = [i for i, s in enumerate(self.links) if getattr(s.link, "up", True)]
+        keys = [(self.links[i].link.src, self.links[i].link.dst) for i in up]
+        g = conflict_graph(keys, topology.positions, topology.cs_range, model=self.model.interference)
+        index = dict(zip(keys, up))
+        self._neighbours = [[] for _ in self.links]
+        for key, i in index.items():
+            self._neighbours[i] = sorted(index[n] for n in g.neighbors(key) if n in index)
+
     def time_advance_grant(self, time: Time) -> None:
         t = time[0]
         self.network_federate.measure_delays(t, self.params.window)
+        changed = False
         for flow in self.flows:  # routes change when the network does (network.events)
             for link in flow.net_flow.route:
                 if link not in self._by_link:
                     self._state(link, t)
+                    changed = True
+        if self._neighbours is not None and (changed or self._network_now() != self._network_seen):
+            self._network_seen = self._network_now()
+            self._conflicts_now(self.net.topology)
         for state in self.links:
             self._update_link(state, t)
         if self._neighbours is not None:

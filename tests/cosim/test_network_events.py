@@ -73,3 +73,32 @@ def test_events_are_checked_against_the_experiment():
         load_experiment(GRID, ["network.events=[{at: 500, down: n6}]"])
     with pytest.raises(ConfigError, match="no network events yet"):
         load_experiment(GRID, ["network.kind=ns3", "network.events=[{at: 5, down: n6}]"])
+
+
+def test_the_prices_conflict_neighbourhoods_follow_the_network():
+    """After n6 goes down (and routing follows), every link's price neighbourhood is its
+    conflict neighbourhood among the links that are up — none touching n6 — under the
+    model's interference model; the links of the new route are priced too."""
+    import contextlib
+
+    from network.conflict import conflict_graph
+
+    from cosim.run import build, load_models, simulate
+
+    exp, _ = load_experiment(GRID, ["duration=4", "trace.level=off", "network.events=[{at: 1, down: n6}]",
+                                    "network.route_detection=0.5"])
+    with contextlib.ExitStack() as stack:
+        scenario = build(exp, load_models(exp, stack), None)
+        simulate(scenario, 4.0, False)
+    cl = scenario.cross_layer
+    net = scenario.network.network
+    route = [l for f in net.flows if f.name.startswith("loop2/") for l in f.route]
+    assert route and all(l in cl._by_link for l in route) and all("n6" not in (l.src, l.dst) for l in route)
+    up = [i for i, s in enumerate(cl.links) if s.link.up]
+    keys = [(cl.links[i].link.src, cl.links[i].link.dst) for i in up]
+    g = conflict_graph(keys, net.topology.positions, net.topology.cs_range, model=cl.model.interference)
+    for i, key in zip(up, keys):
+        assert {keys[up.index(j)] for j in cl._neighbours[i]} == set(g.neighbors(key))
+    for i, s in enumerate(cl.links):
+        if "n6" in (s.link.src, s.link.dst):
+            assert not s.link.up and cl._neighbours[i] == [] and i not in {j for nb in cl._neighbours for j in nb}

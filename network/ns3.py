@@ -2,8 +2,9 @@
 
 :class:`Ns3Network` builds, from the parameters the Python network takes, an IEEE 802.11b
 ad hoc network: non-QoS DCF, a constant-rate manager at the data rate (control frames at
-the basic rate), the range propagation model at the transmission (= interference) range,
-static host routes along the given paths, UDP datagrams whose MAC frames carry the payload
+the basic rate), the range propagation model at the transmission (= interference) range
+(with a carrier-sense range beyond it, :class:`TwoRangeLoss` in the glue), the Python
+network's loss models per hop (``LinkLoss``), static host routes along the given paths, UDP datagrams whose MAC frames carry the payload
 size (the datagram is ``HEADERS`` = 36 bytes shorter: LLC/SNAP, IPv4, UDP), the neighbour
 (ARP) caches filled before the first packet, the MAC queue at ``queue_limit`` packets with
 its 500 ms lifetime lifted and no traffic-control queue above it, and every random stream
@@ -11,8 +12,13 @@ fixed from ``seed``. Its packet bookkeeping is C++ compiled in-process (``cppyy.
 no Python runs per packet event, only once per :meth:`Ns3Network.run`.
 
 A packet's fate: delivered (with its delay), or dropped with the Python network's reason —
-``queue full`` (the MAC queue refused it), ``retry limit`` (the MAC gave up), ``no route``
-(the IP layer had none). Airtime is the union of every node's PHY transmit intervals.
+``queue full`` (the MAC queue refused it), ``retry limit`` (the MAC gave up), ``channel
+loss`` (it did, after the loss model took its last attempt), ``no route`` (the IP layer had
+none). Airtime is the union of every node's PHY transmit intervals. Each hop
+(:class:`Ns3Link`) counts what the cross-layer algorithm reads off a Python link — packets
+offered, hops delivered and their delays, MAC service time, DATA attempts, the μ_f of the
+headers — and each packet carries, keyed by its uid, the sum of the prices of the hops it
+went through, as the Python network's header does.
 
 ns-3 keeps one simulator per process: build one network, run it, :meth:`~Ns3Network.close`
 (``Simulator::Destroy``) before the next.

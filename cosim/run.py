@@ -139,7 +139,7 @@ def build(experiment: Experiment, pairs: list[tuple[FMUModel, FMUModel]], trace:
         network.kind = net.kind
     network_handle = rti.join(network)
     reference = ReferenceSignal(experiment.reference)
-    events = net.events if net.kind == "packet" and network_from is None else []
+    events = net.events if net.kind in PACKET_LEVEL and network_from is None else []
     breaks = event_instants(net.model_dump(), experiment.duration) if events else []
     records = []
     adaptive = []

@@ -27,14 +27,15 @@ ns-3 keeps one simulator per process: build one network, run it, :meth:`~Ns3Netw
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
-QUEUE_FULL, RETRY_LIMIT, NO_ROUTE, CHANNEL_LOSS = "queue full", "retry limit", "no route", "channel loss"  # network.links'
+QUEUE_FULL, RETRY_LIMIT, NO_ROUTE, CHANNEL_LOSS, LINK_DOWN = (  # network.links'
+    "queue full", "retry limit", "no route", "channel loss", "link down")
 
 # LLC/SNAP (8) + IPv4 (20) + UDP (8) bytes: a packet of `size` bytes is a UDP datagram of
 # size − HEADERS, so that the MAC frame carries `size` bytes as the Python network's does
 HEADERS = 36
-_REASONS = {-1: None, 0: QUEUE_FULL, 1: RETRY_LIMIT, 2: NO_ROUTE, 3: CHANNEL_LOSS}
+_REASONS = {-1: None, 0: QUEUE_FULL, 1: RETRY_LIMIT, 2: NO_ROUTE, 3: CHANNEL_LOSS, 4: LINK_DOWN}
 _RATES = {1e6: "DsssRate1Mbps", 2e6: "DsssRate2Mbps", 5.5e6: "DsssRate5_5Mbps", 11e6: "DsssRate11Mbps"}
 
 _GLUE = r"""
@@ -48,6 +49,7 @@ _GLUE = r"""
 #include <algorithm>
 #include <limits>
 #include <map>
+#include <set>
 #include <string>
 #include <unordered_map>
 #include <vector>
@@ -69,7 +71,8 @@ inline double NextEventTime() {  // [s]; +inf when nothing is scheduled
 }
 
 // reason: -1 delivered, 0 queue full, 1 retry limit, 2 no route, 3 channel loss (the retry
-// limit reached by a frame the last attempt of which the channel lost); price, first: the header's
+// limit reached by a frame the last attempt of which the channel lost), 4 link down (network
+// events); price, first: the header's
 // sum of the hops' prices, and the first hop's part of it
 struct Fate { int flow; int seq; double sent; double at; int reason; double price; double first; };
 // a packet in the network: its fate so far, its source's delay price μ_f, the hop it is on
@@ -110,12 +113,13 @@ class LinkLoss : public ErrorModel {
   void DoReset() override {}
 };
 
-struct InFlight { Fate fate; double mu; uint32_t hop; };
+struct InFlight { Fate fate; double mu; uint32_t hop; std::vector<uint32_t> path; };  // path: its own (routes change)
 // a packet at a node, waiting or in the MAC's service: its DATA attempts, and the last of them the channel lost
 struct Queued { int link; double offered; uint32_t attempts = 0, lostAttempt = 0; };
 // what a link's interface queue measures for the cross-layer algorithm, as network.links.Link
 struct LinkCounters {
-  uint64_t sent = 0, delivered = 0, attempts = 0, dropped[4] = {0, 0, 0, 0};
+  uint32_t src = 0, dst = 0;
+  uint64_t sent = 0, delivered = 0, attempts = 0, dropped[5] = {0, 0, 0, 0, 0};
   double delaySum = 0.0, serviceTime = 0.0, price = 0.0;
   std::vector<double> muSeen;  // newest μ_f seen per flow (NaN: none yet)
   int chain = -1;  // Gilbert–Elliott state: -1 not drawn yet, 0 good, 1 bad
@@ -153,6 +157,9 @@ class Net {
     RngSeedManager::SetRun(run);
     nodes.Create(xs.size());
     queued.resize(xs.size());
+    down.assign(xs.size(), 0);
+    for (size_t i = 0; i < xs.size(); ++i) where.push_back(Vector(xs[i], ys[i], 0.0));
+    txRange = range;
     freeSince.assign(xs.size(), 0.0);
     WifiHelper wifi;
     wifi.SetStandard(WIFI_STANDARD_80211b);
@@ -241,7 +248,74 @@ class Net {
     auto it = linkOf.find(key);
     if (it != linkOf.end()) return it->second;
     links.emplace_back();
+    links.back().src = src, links.back().dst = dst;
+    links.back().muSeen.assign(paths.size(), std::numeric_limits<double>::quiet_NaN());
     return linkOf[key] = links.size() - 1;
+  }
+
+  // ---- network events: a node's radio off (it is moved out of every range), moves, routes
+
+  std::vector<char> down;     // per node
+  std::vector<Vector> where;  // per node: its position (while down it is placed out of reach)
+  double txRange = 0.0;
+  std::vector<std::pair<double, std::pair<int, std::vector<uint32_t>>>> pathChanges;  // (t, (flow, path))
+
+  void Place(uint32_t node) {
+    Vector v = where[node];
+    if (down[node]) v.x += 1e9;
+    nodes.Get(node)->GetObject<MobilityModel>()->SetPosition(v);
+  }
+
+  void SetDown(uint32_t node, bool off) {
+    down[node] = off;
+    Place(node);
+    if (!off) return;
+    std::vector<uint64_t> uids;  // what it had queued is dropped, and leaves its MAC
+    for (auto& q : queued[node]) uids.push_back(q.first);
+    for (uint64_t uid : uids) Leave(uid, node, 4);
+    DynamicCast<WifiNetDevice>(devices.Get(node))->GetMac()->GetTxop()->GetWifiMacQueue()->Flush();
+  }
+
+  void Move(uint32_t node, double x, double y) {
+    where[node] = Vector(x, y, 0.0);
+    Place(node);
+  }
+
+  bool Dead(uint32_t a, uint32_t b) {  // the link a → b is gone: an end is down or out of range
+    return down[a] || down[b] || CalculateDistance(where[a], where[b]) > txRange;
+  }
+
+  void At(double t, uint32_t node, int kind, double x, double y) {  // kind 0 down, 1 up, 2 move
+    Time delay = Seconds(t) - Simulator::Now();
+    if (kind == 2) Simulator::Schedule(delay, &Net::Move, this, node, x, y);
+    else Simulator::Schedule(delay, &Net::SetDown, this, node, kind == 0);
+  }
+
+  void PathAt(double t, int flow, const std::vector<uint32_t>& path) { pathChanges.push_back({t, {flow, path}}); }
+
+  void RerouteAt(double t) { Simulator::Schedule(Seconds(t) - Simulator::Now(), &Net::Reroute, this, t); }
+
+  // routing catches up: the flows' paths as of `t` (empty: no route), and the static host
+  // routes of every node rewritten along them
+  void Reroute(double t) {
+    for (auto& c : pathChanges) {
+      if (c.first != t) continue;
+      std::vector<uint32_t>& path = paths[c.second.first];
+      path = c.second.second.size() >= 2 ? c.second.second : std::vector<uint32_t>{path.front()};
+      for (size_t h = 0; h + 1 < path.size(); ++h) Link(path[h], path[h + 1]);
+    }
+    Ipv4StaticRoutingHelper helper;
+    for (uint32_t n = 0; n < nodes.GetN(); ++n) {
+      Ptr<Ipv4StaticRouting> routing = helper.GetStaticRouting(nodes.Get(n)->GetObject<Ipv4>());
+      for (int r = int(routing->GetNRoutes()) - 1; r >= 0; --r)
+        if (routing->GetRoute(r).IsHost()) routing->RemoveRoute(r);
+    }
+    std::set<std::pair<uint32_t, uint32_t>> set;
+    for (const auto& path : paths)
+      for (size_t h = 0; h + 2 < path.size(); ++h)
+        if (set.insert({path[h], path.back()}).second) Route(path[h], path.back(), path[h + 1]);
+    // (a packet queued towards a next hop that is gone is tried until the retry limit, and
+    // then counted link down: ns-3's MAC queue keeps it, where the Python network drops it now)
   }
 
   int AddFlow(const std::vector<uint32_t>& path) {
@@ -267,9 +341,16 @@ class Net {
     Ptr<Packet> p = Create<Packet>(bytes);
     double now = Simulator::Now().GetSeconds();
     uint64_t uid = p->GetUid();
-    inflight[uid] = InFlight{Fate{flow, seq, now, now, -1, 0.0, 0.0}, mu, 0};
-    Offer(uid, paths[flow][0]);
-    if (tx[flow]->Send(p) < 0) Leave(uid, paths[flow][0], 0);  // refused at the socket: the queue below is full
+    uint32_t src = paths[flow][0];
+    if (paths[flow].size() < 2) {  // no route (network events): dropped at the source
+      inflight[uid] = InFlight{Fate{flow, seq, now, now, -1, 0.0, 0.0}, mu, 0, paths[flow]};
+      Settle(uid, 2);
+      return;
+    }
+    inflight[uid] = InFlight{Fate{flow, seq, now, now, -1, 0.0, 0.0}, mu, 0, paths[flow]};
+    Offer(uid, src);
+    if (down[src]) return Leave(uid, src, 4);  // its radio is off
+    if (tx[flow]->Send(p) < 0) Leave(uid, src, 0);  // refused at the socket: the queue below is full
   }
 
   void SendPeriodic(int flow, double start, double period, double until, uint32_t bytes, int seq0) {
@@ -287,7 +368,7 @@ class Net {
   // it): the link towards the next node on its path counts it and reads μ_f in its header
   void Offer(uint64_t uid, uint32_t node) {
     InFlight& f = inflight[uid];
-    int link = linkOf[std::make_pair(node, paths[f.fate.flow][f.hop + 1])];
+    int link = Link(node, f.path[f.hop + 1]);
     LinkCounters& l = links[link];
     l.sent++;
     l.muSeen[f.fate.flow] = f.mu;
@@ -309,7 +390,7 @@ class Net {
     if (reason >= 0) {
       auto f = inflight.find(uid);
       // a frame the next node received (its ACK lost) is not dropped: it goes on from there
-      if (f != inflight.end() && paths[f->second.fate.flow][f->second.hop] == node) {
+      if (f != inflight.end() && f->second.path[f->second.hop] == node) {
         l.dropped[reason]++;
         Settle(uid, reason);
       }
@@ -339,11 +420,21 @@ class Net {
     auto it = inflight.find(p->GetUid());
     if (it == inflight.end()) return;
     InFlight& f = it->second;
-    const std::vector<uint32_t>& path = paths[f.fate.flow];
-    if (f.hop + 1 >= path.size() || path[f.hop + 1] != node) return;
-    uint32_t from = path[f.hop];
+    if (f.hop + 1 >= f.path.size()) return;
+    uint32_t from = f.path[f.hop];
+    if (f.path[f.hop + 1] != node) {
+      // its holder forwarded it on a route set since it left (network events): it follows the
+      // flow's route from here if that passes this node, else it is on its own way to the end
+      if (queued[from].find(p->GetUid()) == queued[from].end()) return;  // (not addressed to this node)
+      const std::vector<uint32_t>& now = paths[f.fate.flow];
+      auto at = std::find(now.begin(), now.end(), node);
+      std::vector<uint32_t> rest = at != now.end() ? std::vector<uint32_t>(at, now.end()) : std::vector<uint32_t>{node, f.path.back()};
+      f.path.resize(f.hop + 1);
+      f.path.insert(f.path.end(), rest.begin(), rest.end());
+    }
+    const std::vector<uint32_t>& path = f.path;
     auto q = queued[from].find(p->GetUid());
-    LinkCounters& l = links[linkOf[std::make_pair(from, node)]];
+    LinkCounters& l = links[Link(from, node)];
     l.delivered++;
     if (q != queued[from].end()) l.delaySum += Simulator::Now().GetSeconds() - q->second.offered;
     f.fate.price += l.price;
@@ -358,8 +449,10 @@ class Net {
     uint64_t uid = mpdu->GetPacket()->GetUid();
     if (reason == WIFI_MAC_DROP_FAILED_ENQUEUE) return Leave(uid, node, 0);
     auto q = queued[node].find(uid);
-    bool channel = q != queued[node].end() && q->second.attempts && q->second.lostAttempt == q->second.attempts;
-    Leave(uid, node, channel ? 3 : 1, true);
+    if (q == queued[node].end()) return;
+    bool channel = q->second.attempts && q->second.lostAttempt == q->second.attempts;
+    // (a next hop that went down or away: link down, as routing will find)
+    Leave(uid, node, Dead(node, links[q->second.link].dst) ? 4 : channel ? 3 : 1, true);
   }
 
   void TxBegin(uint32_t node, Ptr<const Packet> p, double) {  // a DATA attempt of a packet queued at `node`
@@ -375,7 +468,7 @@ class Net {
   bool Lost(uint32_t node, uint64_t uid) {
     auto f = inflight.find(uid);
     if (f == inflight.end()) return false;
-    const std::vector<uint32_t>& path = paths[f->second.fate.flow];
+    const std::vector<uint32_t>& path = f->second.path;
     uint32_t hop = f->second.hop;
     if (hop + 1 >= path.size() || path[hop + 1] != node) return false;
     LinkCounters& l = links[linkOf[std::make_pair(path[hop], node)]];
@@ -469,6 +562,7 @@ class Ns3Link:
         self._net, self.index, self.src, self.dst = net, index, src, dst
         self._flows = flows
         self.nu = 0.0  # its congestion price ν_l (what a max-weight MAC would weigh; DCF does not)
+        self.up = True  # both ends up and within range (network events; kept by the federate)
 
     @property
     def name(self) -> str:
@@ -478,7 +572,8 @@ class Ns3Link:
     def stats(self) -> "_HopStats":
         c = self._net.links[self.index]
         return _HopStats(int(c.sent), int(c.delivered), float(c.delaySum),
-                         {r: int(c.dropped[i]) for i, r in enumerate((QUEUE_FULL, RETRY_LIMIT, NO_ROUTE, CHANNEL_LOSS)) if c.dropped[i]},
+                         {r: int(c.dropped[i]) for i, r in enumerate((QUEUE_FULL, RETRY_LIMIT, NO_ROUTE, CHANNEL_LOSS, LINK_DOWN))
+                          if c.dropped[i]},
                          int(c.attempts))
 
     @property
@@ -514,12 +609,13 @@ class _HopStats:
     attempts: int  # DATA frames sent
 
 
-@dataclass
+@dataclass(eq=False)
 class Ns3Flow:
     name: str
     index: int
     path: list[str]
     route: list[Ns3Link]
+    unreachable: list[list[float]] = field(default_factory=list)  # [from, to] with no route (network events)
 
 
 class Ns3Network:
@@ -566,16 +662,28 @@ class Ns3Network:
                 self.net.Route(here, dst, nxt)
                 self._routes.add((here, dst))
         index = int(self.net.AddFlow(self._path_vec(idx)))
-        route = []
-        for a, b in zip(path[:-1], path[1:]):
-            if (a, b) not in self.links:
-                link = Ns3Link(self.net, int(self.net.Link(self.index[a], self.index[b])), a, b, self.flows)
-                self.links[(a, b)] = link
-                self.link_list.append(link)
-            route.append(self.links[(a, b)])
-        flow = Ns3Flow(name, index, list(path), route)
+        flow = Ns3Flow(name, index, list(path), [self.link(a, b) for a, b in zip(path[:-1], path[1:])])
         self.flows.append(flow)
         return flow
+
+    def at(self, t: float, kind: str, node: str, position: tuple[float, float] | None = None) -> None:
+        """At ``t``: ``down`` (the node's radio off: it is placed out of every range, what it
+        had queued is dropped ``link down``), ``up``, or ``move`` to ``position``."""
+        x, y = position or (0.0, 0.0)
+        self.net.At(float(t), self.index[node], {"down": 0, "up": 1, "move": 2}[kind], float(x), float(y))
+
+    def reroute_at(self, t: float, paths: dict[Ns3Flow, list[str]]) -> None:
+        """At ``t`` the flows take these paths ([]: no route) and every node's static routes follow."""
+        for flow, path in paths.items():
+            self.net.PathAt(float(t), flow.index, self._path_vec([self.index[n] for n in path]))
+        self.net.RerouteAt(float(t))
+
+    def link(self, a: str, b: str) -> Ns3Link:
+        if (a, b) not in self.links:
+            link = Ns3Link(self.net, int(self.net.Link(self.index[a], self.index[b])), a, b, self.flows)
+            self.links[(a, b)] = link
+            self.link_list.append(link)
+        return self.links[(a, b)]
 
     def send_periodic(self, flow: Ns3Flow, start: float, period: float, until: float, size: int, seq0: int = 0) -> None:
         """Packets of ``size`` bytes (the MAC payload) at start + k·period < until."""

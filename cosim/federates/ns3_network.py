@@ -141,6 +141,7 @@ class Ns3Federate(HeaderFederate):
         self.topology = build_topology(spec)
         self.routes = spec.routes
         self.network = self.net = ns3_network(experiment, experiment.seed)
+        self.net.topology = self.topology  # as the network is now (network events move it)
         self.packet_size = spec.packet_size
         self._flows: dict[int, Flow] = {}      # by ns-3 flow index
         self._packets: dict[int, Packet] = {}  # in ns-3, by the id ns-3 carries
@@ -154,10 +155,92 @@ class Ns3Federate(HeaderFederate):
         self._flows[ns3_flow.index] = flow
         return flow
 
+    events: list[dict] | None = None  # network.events as they happened, with the flows' losses by then
+
+    def schedule_events(self, faults: list, detection: float, write=None) -> None:
+        """network.events on ns-3: downs, ups and moves at their times (in ns-3's scheduler);
+        ``detection`` s later routing takes the paths the Python network's routing would
+        (shortest on the live graph, ties by node order; a given route kept while its links
+        are up), and every node's static routes are rewritten. Logged as the Python network
+        logs them (``PacketFederate.schedule_events``)."""
+        import networkx as nx
+
+        from network.topology import Topology
+
+        positions, down = dict(self.topology.positions), set()
+        base = self.topology
+        timeline = sorted([(f.at, 0, i, f) for i, f in enumerate(faults)] +
+                          [(f.at + detection, 1, i, f) for i, f in enumerate(faults) if f.kind in ("down", "up", "move")],
+                          key=lambda x: x[:3])
+        current = {flow.index: list(flow.path) for flow in self.flows}
+        self.events, self._rows, self._write = [], [], write
+        for t, reroute, _, f in timeline:
+            if not reroute:
+                if f.kind not in ("down", "up", "move"):
+                    raise ValueError(f"the ns-3 backend has no {f.kind} events yet")
+                if f.kind == "down":
+                    down.add(f.node)
+                elif f.kind == "up":
+                    down.discard(f.node)
+                else:
+                    positions[f.node] = tuple(f.position)
+                self.net.at(t, f.kind, f.node, f.position)
+                row = {"t": t, "kind": f.kind, "node": f.node}
+                if f.kind == "move":
+                    row["position"] = list(f.position)
+                self._rows.append((t, row, None, (dict(positions), set(down))))
+                continue
+            g = Topology(positions, base.tx_range, base.cs_range).graph
+            live = g.subgraph(n for n in g.nodes if n not in down)
+            changed = {}
+            for flow in self.flows:
+                via = self.routes.get(flow.name)
+                if via is not None:
+                    path = list(via) if all(live.has_edge(a, b) for a, b in zip(via, via[1:])) else []
+                else:
+                    try:
+                        path = min(nx.all_shortest_paths(live, flow.src, flow.dst), key=lambda p: [base.index[n] for n in p])
+                    except (nx.NetworkXNoPath, nx.NodeNotFound):
+                        path = []
+                if path != current[flow.index]:
+                    current[flow.index] = changed[flow] = path
+            self.net.reroute_at(t, {flow.net_flow: path for flow, path in changed.items()})
+            row = {"t": t, "kind": "reroute", "flows": {flow.name: path for flow, path in changed.items()},
+                   "unreachable": sorted(flow.name for flow in self.flows if not current[flow.index])}
+            self._rows.append((t, row, changed, None))
+
+    def _events_due(self, now: float) -> None:
+        """The logged events up to ``now``: routes of the Python side follow, losses snapshot."""
+        from network.topology import Topology
+
+        while self._rows and self._rows[0][0] <= now:
+            t, row, changed, state = self._rows.pop(0)
+            if state is not None:  # the Python mirror of the network (for the cross-layer's conflicts)
+                positions, down = state
+                base = self.net.topology
+                self.net.topology = Topology(positions, base.tx_range, base.cs_range)
+                for link in self.net.link_list:
+                    link.up = self.net.topology.graph.has_edge(link.src, link.dst) and not {link.src, link.dst} & down
+            for flow, path in (changed or {}).items():
+                flow.net_flow.route = [self.net.link(a, b) for a, b in zip(path, path[1:])]
+                flow.path = flow.net_flow.path = path
+            for flow in self.flows:
+                gaps = flow.net_flow.unreachable
+                if changed is not None and not flow.net_flow.route and not (gaps and gaps[-1][1] == math.inf):
+                    gaps.append([t, math.inf])
+                elif flow.net_flow.route and gaps and gaps[-1][1] == math.inf:
+                    gaps[-1][1] = t
+            row = {**row, "lost": [f.lost for f in self.flows]}
+            self.events.append(row)
+            if self._write is not None:
+                self._write(t, row)
+
     def next_event_time(self) -> Time | None:
         t = self.net.next_event_time()
-        if math.isinf(t) or not self._packets:
+        due = self._rows[0][0] if self.events is not None and self._rows else math.inf
+        if (math.isinf(t) or not self._packets) and math.isinf(due):
             return None  # nothing of ours in ns-3: its own events (none after the start) can wait
+        t = min(due, t if self._packets else math.inf)
         now = self.rti.now
         return (t, 0) if t > now[0] else now
 
@@ -187,6 +270,8 @@ class Ns3Federate(HeaderFederate):
                         self.on_packet("drop", at, flow.name, packet.seq, 0.0, reason, "")
             if not halted:
                 break
+        if self.events is not None:
+            self._events_due(time[0])
         now = self.net.now
         if now > time[0]:
             self.rti.ran_ahead((min(now, self.rti.lookahead()[0]), 0))
@@ -203,8 +288,12 @@ class Ns3Federate(HeaderFederate):
                 links.append({"name": link.name, "sent": st.sent, "delivered": st.delivered, "dropped": sum(st.dropped.values()),
                               "dropped_by_reason": dict(sorted(st.dropped.items())),
                               "delay_mean": st.delay_sum / st.delivered if st.delivered else None, "price": link.price})
-        return {"mac": "dcf (ns-3)", "airtime": self.net.airtime(duration) if duration > 0 else None, "links": links,
-                "in_network": self.in_network}
+        summary = {"mac": "dcf (ns-3)", "airtime": self.net.airtime(duration) if duration > 0 else None, "links": links,
+                   "in_network": self.in_network}
+        if self.events is not None:
+            self._events_due(duration)
+            summary["events"] = self.events
+        return summary
 
     def busy_airtime(self, now: float) -> float | None:
         return self.net.airtime(now) * now if now > 0 else 0.0

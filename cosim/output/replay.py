@@ -39,7 +39,7 @@ def read_trace(path: str | Path) -> tuple[dict, list[LoopRecord], dict, dict, Ti
     with f:
         experiment = recorded_experiment(reader, path, "trace")
         network = experiment["network"]
-        breaks = event_instants(network, experiment["duration"]) if network["kind"] == "packet" else []
+        breaks = event_instants(network, experiment["duration"]) if network["kind"] in ("packet", "ns3") else []
         records = {LOOP_TOPIC.format(lp["name"]): LoopRecord(lp["name"], metrics_from=experiment["reference"]["period"],
                                                              breaks=breaks)
                    for lp in experiment["loops"]}

@@ -397,9 +397,11 @@ class Ns3Network(PacketNetwork):
 
     @field_validator("events")
     @classmethod
-    def _no_events_yet(cls, v: list) -> list:
-        if v:
-            raise ValueError("the ns-3 backend has no network events yet; expected none (kind: packet has them)")
+    def _physical_events_only(cls, v: list) -> list:
+        for e in v:
+            if e.kind in ("loss", "capacity"):
+                raise ValueError(f"the ns-3 backend takes down, up and move events; a {e.kind} event not yet "
+                                 "(kind: packet has them)")
         return v
 
 

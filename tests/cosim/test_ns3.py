@@ -39,6 +39,12 @@ ADAPTIVE = ["network.mac=dcf", "duration=20", "adaptation.start=cold"] + [
     f"loops.{i}.sampling.{k}={v}" for i in range(3) for k, v in (("period", 0.04), ("delay_requirement", 0.02))]
 
 
+GRID = ROOT / "experiments" / "paper" / "grid_optimal.yaml"
+# the middle row's relay down and back, then moved out of range and back
+EVENTS = ["duration=30", "network.events=[{at: 8, down: n6}, {at: 16, up: n6}, {at: 20, move: {n6: [200, -1000]}}, "
+          "{at: 25, move: {n6: [200, -200]}}]"]
+
+
 def cosim_run(out: Path, options: list[str]) -> list[str]:
     return ["run", str(EXPERIMENT), "-q", "--out", str(out)] + [a for o in options for a in ("--set", o)]
 
@@ -116,6 +122,8 @@ def ns3_jobs(tmp_path_factory):
         "fixed": cosim_run(tmp / "fixed", FIXED + ["network.kind=ns3"]),
         "fixed_again": cosim_run(tmp / "fixed_again", FIXED + ["network.kind=ns3"]),
         "adaptive": cosim_run(tmp / "adaptive", ADAPTIVE + ["network.kind=ns3"]),
+        "events": ["run", str(GRID), "-q", "--out", str(tmp / "events")] + [a for o in EVENTS + ["network.kind=ns3"]
+                                                                             for a in ("--set", o)],
         "checks": CHECKS,
     }
     (tmp / "jobs.json").write_text(json.dumps(jobs))
@@ -187,8 +195,8 @@ def test_what_ns3_does_not_model_is_refused_in_one_line():
         ns3_network_study(exp, [0.02], 1.0)
 
 
-def python_run(tmp_path, name: str, options: list[str]) -> dict:
-    assert main(cosim_run(tmp_path / name, options)) == 0
+def python_run(tmp_path, name: str, options: list[str], experiment: Path = EXPERIMENT) -> dict:
+    assert main(["run", str(experiment), "-q", "--out", str(tmp_path / name)] + [a for o in options for a in ("--set", o)]) == 0
     return json.loads((tmp_path / name / "report.json").read_text())
 
 
@@ -296,6 +304,25 @@ def test_a_carrier_sense_range_beyond_the_transmission_range_ends_the_hidden_ter
         delivered = sum(f.stats.delivered for f in flows)
         assert delivered == pytest.approx(ns3["delivered"], rel=0.05)
         assert net.mac.attempts / delivered == pytest.approx(ns3["attempts"] / ns3["delivered"], rel=0.05), cs
+
+
+@needs_ns3
+def test_network_events_on_ns3_reroute_as_on_the_python_network(tmp_path, ns3_jobs):
+    """The grid with n6 down at 8 s, up at 16 s, moved out of range at 20 s and back at 25 s:
+    on ns-3 (the node placed out of every range, static routes rewritten a second later) loop
+    2 takes the same detours at the same times as on the Python network, both lose packets
+    only while n6 is gone, and every packet is accounted for."""
+    ns3, python = report(ns3_jobs, "events"), python_run(tmp_path, "events", EVENTS, GRID)
+    assert ns3["status"] == python["status"] == "completed"
+    assert [(e["t"], e["kind"], e["reroutes"]) for e in ns3["events"]] == \
+        [(e["t"], e["kind"], e["reroutes"]) for e in python["events"]]
+    assert [e["t"] for e in ns3["events"]] == [8.0, 16.0, 20.0, 25.0]
+    for r in (ns3, python):
+        flows = r["network"]["flows"]
+        assert sum(f["sent"] for f in flows) == sum(f["delivered"] + f["dropped"] for f in flows) + r["network"]["in_network"]
+        assert all(not f["dropped"] for f in flows if f["loop"] != "loop2")
+        assert r["events"][0]["lost"] > 0 and r["events"][1]["lost"] == 0
+    assert any(f["dropped_by_reason"].get("link down") for f in ns3["network"]["flows"])
 
 
 def test_an_ns3_experiment_is_checked_like_a_packet_one():

@@ -36,6 +36,7 @@ class Fault:
     position: tuple[float, float] | None = None
     links: tuple[tuple[str, str], ...] | None = None
     loss: Callable | None = field(default=None, compare=False)
+    loss_model: tuple | None = field(default=None, compare=False)  # (model, its parameters): for ns-3's glue
     rate: float | None = None
     until: float | None = None
 

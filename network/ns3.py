@@ -123,6 +123,9 @@ struct LinkCounters {
   double delaySum = 0.0, serviceTime = 0.0, price = 0.0;
   std::vector<double> muSeen;  // newest μ_f seen per flow (NaN: none yet)
   int chain = -1;  // Gilbert–Elliott state: -1 not drawn yet, 0 good, 1 bad
+  int burst = 0;   // a loss burst on this link (network events): its model, as lossKind
+  std::vector<double> burstParams;
+  int burstChain = -1;
 };
 
 inline void Connect(Ptr<Object> o, const char* source, const CallbackBase& cb) {
@@ -146,6 +149,8 @@ class Net {
   std::vector<std::pair<double, double>> air;   // PHY TX intervals of every node
   int lossKind = 0;  // 0 none, 1 bernoulli, 2 Gilbert–Elliott
   std::vector<double> lossParams;
+  int burstAll = 0;  // a loss burst on every link (network events)
+  std::vector<double> burstAllParams;
   Ptr<UniformRandomVariable> uniform;
   uint16_t port = 9000;
   bool haltOnFate = false;  // RunAhead: stop right after the event that settled a packet
@@ -227,7 +232,7 @@ class Net {
     lossParams = loss;
     uniform = CreateObject<UniformRandomVariable>();
     uniform->SetStream(stream);
-    if (lossModel > 0) {
+    {  // (on every node: a loss burst may come; a frame nobody loses draws nothing)
       for (uint32_t i = 0; i < devices.GetN(); ++i) {
         Ptr<LinkLoss> em = CreateObject<LinkLoss>();
         em->node = i;
@@ -292,6 +297,30 @@ class Net {
   }
 
   void PathAt(double t, int flow, const std::vector<uint32_t>& path) { pathChanges.push_back({t, {flow, path}}); }
+
+  // a loss burst from t to `until` on `ids` (empty: every link), of model `kind` with `params`
+  void BurstAt(double t, double until, const std::vector<int>& ids, int kind, const std::vector<double>& params) {
+    Simulator::Schedule(Seconds(t) - Simulator::Now(), &Net::Burst, this, ids, kind, params);
+    Simulator::Schedule(Seconds(until) - Simulator::Now(), &Net::Burst, this, ids, 0, params);
+  }
+
+  void Burst(std::vector<int> ids, int kind, std::vector<double> params) {
+    if (ids.empty()) {
+      burstAll = kind, burstAllParams = params;
+      for (auto& l : links) l.burstChain = -1;
+    }
+    for (int id : ids) links[id].burst = kind, links[id].burstParams = params, links[id].burstChain = -1;
+  }
+
+  // the data rate from t (an 802.11b mode name) on every node's constant-rate manager
+  void RateAt(double t, const std::string& mode) {
+    Simulator::Schedule(Seconds(t) - Simulator::Now(), &Net::SetRate, this, mode);
+  }
+
+  void SetRate(std::string mode) {
+    for (uint32_t i = 0; i < devices.GetN(); ++i)
+      DynamicCast<WifiNetDevice>(devices.Get(i))->GetRemoteStationManager()->SetAttribute("DataMode", StringValue(mode));
+  }
 
   void RerouteAt(double t) { Simulator::Schedule(Seconds(t) - Simulator::Now(), &Net::Reroute, this, t); }
 
@@ -472,15 +501,19 @@ class Net {
     uint32_t hop = f->second.hop;
     if (hop + 1 >= path.size() || path[hop + 1] != node) return false;
     LinkCounters& l = links[linkOf[std::make_pair(path[hop], node)]];
-    const std::vector<double>& v = lossParams;  // p, p_gb, p_bg, loss_good, loss_bad
+    // the link's own model, or a burst on it or on every link (network events)
+    int kind = l.burst ? l.burst : burstAll ? burstAll : lossKind;
+    if (kind == 0) return false;
+    const std::vector<double>& v = l.burst ? l.burstParams : burstAll ? burstAllParams : lossParams;  // p, p_gb, p_bg, loss_good, loss_bad
+    int& chain = l.burst || burstAll ? l.burstChain : l.chain;
     bool lost;
-    if (lossKind == 1) {
+    if (kind == 1) {
       lost = uniform->GetValue() < v[0];
     } else {
       double s = v[1] + v[2];
-      if (l.chain < 0) l.chain = uniform->GetValue() < (s > 0 ? v[1] / s : 0.0);
-      l.chain = l.chain ? uniform->GetValue() >= v[2] : uniform->GetValue() < v[1];
-      lost = uniform->GetValue() < (l.chain ? v[4] : v[3]);
+      if (chain < 0) chain = uniform->GetValue() < (s > 0 ? v[1] / s : 0.0);
+      chain = chain ? uniform->GetValue() >= v[2] : uniform->GetValue() < v[1];
+      lost = uniform->GetValue() < (chain ? v[4] : v[3]);
     }
     if (lost) {
       auto q = queued[path[hop]].find(uid);
@@ -677,6 +710,21 @@ class Ns3Network:
         for flow, path in paths.items():
             self.net.PathAt(float(t), flow.index, self._path_vec([self.index[n] for n in path]))
         self.net.RerouteAt(float(t))
+
+    def burst_at(self, t: float, until: float, links: list[tuple[str, str]] | None, loss: tuple[str, dict]) -> None:
+        """A loss burst from ``t`` to ``until`` on ``links`` (None: every link): ``loss`` as in
+        the constructor, instead of the links' own model."""
+        kind, v = loss
+        ids = [] if links is None else [self.link(a, b).index for a, b in links]
+        values = [v.get("p", 0.0), v.get("p_gb", 0.0), v.get("p_bg", 0.0), v.get("loss_good", 0.0), v.get("loss_bad", 1.0)]
+        import cppyy
+
+        self.net.BurstAt(float(t), float(until), cppyy.gbl.std.vector["int"](ids),
+                         {"none": 0, "bernoulli": 1, "gilbert_elliott": 2}[kind], cppyy.gbl.std.vector["double"](values))
+
+    def rate_at(self, t: float, rate: float) -> None:
+        """The data rate [bit/s, an 802.11b rate] from ``t`` on."""
+        self.net.RateAt(float(t), _RATES[rate])
 
     def link(self, a: str, b: str) -> Ns3Link:
         if (a, b) not in self.links:

@@ -143,6 +143,7 @@ class Ns3Federate(HeaderFederate):
         self.network = self.net = ns3_network(experiment, experiment.seed)
         self.net.topology = self.topology  # as the network is now (network events move it)
         self.packet_size = spec.packet_size
+        self.capacity = spec.capacity
         self._flows: dict[int, Flow] = {}      # by ns-3 flow index
         self._packets: dict[int, Packet] = {}  # in ns-3, by the id ns-3 carries
         self._id = 0
@@ -170,14 +171,29 @@ class Ns3Federate(HeaderFederate):
         positions, down = dict(self.topology.positions), set()
         base = self.topology
         timeline = sorted([(f.at, 0, i, f) for i, f in enumerate(faults)] +
+                          [(f.until, 0, i, None) for i, f in enumerate(faults) if f.until is not None] +
                           [(f.at + detection, 1, i, f) for i, f in enumerate(faults) if f.kind in ("down", "up", "move")],
                           key=lambda x: x[:3])
         current = {flow.index: list(flow.path) for flow in self.flows}
         self.events, self._rows, self._write = [], [], write
-        for t, reroute, _, f in timeline:
+        for t, reroute, i, f in timeline:
+            if f is None:  # the end of a loss burst or of a rate change
+                f = faults[i]
+                row = ({"t": t, "kind": "loss end", "links": self._link_names(f.links)} if f.kind == "loss" else
+                       {"t": t, "kind": "rate", "rate": self.capacity, "until": None})
+                if f.kind == "rate":
+                    self.net.rate_at(t, self.capacity)
+                self._rows.append((t, row, None, None))
+                continue
+            if f.kind == "loss":
+                self.net.burst_at(t, f.until, list(f.links) if f.links is not None else None, f.loss_model)
+                self._rows.append((t, {"t": t, "kind": "loss", "links": self._link_names(f.links), "until": f.until}, None, None))
+                continue
+            if f.kind == "rate":
+                self.net.rate_at(t, f.rate)
+                self._rows.append((t, {"t": t, "kind": "rate", "rate": f.rate, "until": f.until}, None, None))
+                continue
             if not reroute:
-                if f.kind not in ("down", "up", "move"):
-                    raise ValueError(f"the ns-3 backend has no {f.kind} events yet")
                 if f.kind == "down":
                     down.add(f.node)
                 elif f.kind == "up":
@@ -208,6 +224,13 @@ class Ns3Federate(HeaderFederate):
             row = {"t": t, "kind": "reroute", "flows": {flow.name: path for flow, path in changed.items()},
                    "unreachable": sorted(flow.name for flow in self.flows if not current[flow.index])}
             self._rows.append((t, row, changed, None))
+
+    def _link_names(self, links) -> list[str] | None:
+        """A burst's links as the Python network names them (those of its topology), None: every link."""
+        if links is None:
+            return None
+        graph = self.topology.graph
+        return [f"{a}->{b}" for a, b in links if graph.has_edge(a, b)]
 
     def _events_due(self, now: float) -> None:
         """The logged events up to ``now``: routes of the Python side follow, losses snapshot."""

@@ -69,7 +69,7 @@ def network_faults(experiment: Experiment, stream: int) -> list:
             links = None if ends is None else ((ends[0], ends[1]),) + (((ends[1], ends[0]),) if ends[2] else ())
             make = loss_factory(experiment.network.model_copy(update={"loss": e.loss}), experiment.seed, stream)
             spawn = make or (lambda link: LossModel())
-            faults.append(Fault(e.at, "loss", links=links, until=e.until,
+            faults.append(Fault(e.at, "loss", links=links, until=e.until, loss_model=(e.loss.model, e.loss.model_dump()),
                                 loss=lambda link, _i=i, _make=spawn: _make(_Indexed(link, 1000 * (_i + 1) + link.index))))
     return faults
 

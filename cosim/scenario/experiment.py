@@ -397,11 +397,10 @@ class Ns3Network(PacketNetwork):
 
     @field_validator("events")
     @classmethod
-    def _physical_events_only(cls, v: list) -> list:
+    def _rates_of_80211b(cls, v: list) -> list:
         for e in v:
-            if e.kind in ("loss", "capacity"):
-                raise ValueError(f"the ns-3 backend takes down, up and move events; a {e.kind} event not yet "
-                                 "(kind: packet has them)")
+            if e.capacity is not None and e.capacity not in (1e6, 2e6, 5.5e6, 11e6):
+                raise ValueError(f"capacity {e.capacity:g} bit/s: ns-3's 802.11b rates are 1e6, 2e6, 5.5e6 and 11e6")
         return v
 
 

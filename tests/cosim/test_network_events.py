@@ -71,8 +71,8 @@ def test_events_are_checked_against_the_experiment():
         load_experiment(GRID, ["network.events=[{at: 5, down: n13}]"])
     with pytest.raises(ConfigError, match=r"network.events.0.at: 500 s is not within the run"):
         load_experiment(GRID, ["network.events=[{at: 500, down: n6}]"])
-    with pytest.raises(ConfigError, match="the ns-3 backend takes down, up and move events; a loss event not yet"):
-        load_experiment(GRID, ["network.kind=ns3", "network.events=[{at: 5, until: 6, loss: {model: bernoulli, p: 0.5}}]"])
+    with pytest.raises(ConfigError, match="ns-3's 802.11b rates are 1e6, 2e6, 5.5e6 and 11e6"):
+        load_experiment(GRID, ["network.kind=ns3", "network.events=[{at: 5, capacity: 3e6}]"])
 
 
 def test_the_prices_conflict_neighbourhoods_follow_the_network():

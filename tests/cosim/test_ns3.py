@@ -45,6 +45,13 @@ EVENTS = ["duration=30", "network.events=[{at: 8, down: n6}, {at: 16, up: n6}, {
           "{at: 25, move: {n6: [200, -200]}}]"]
 
 
+# the single hop at T = 20 ms through 90 % loss on every link, a rate step and a burst on one link
+BURSTS = ["duration=20", "network.mac=dcf"] + [f"loops.{i}.sampling.{k}={v}" for i in range(3) for k, v in (
+    ("policy", "fixed"), ("period", 0.02), ("delay_requirement", 0.02))] + [
+    "network.events=[{at: 5, until: 10, loss: {model: bernoulli, p: 0.9}}, {at: 12, until: 15, capacity: 1e6}, "
+    "{at: 16, until: 18, loss: {model: bernoulli, p: 0.9}, link: n1-n4}]"]
+
+
 def cosim_run(out: Path, options: list[str]) -> list[str]:
     return ["run", str(EXPERIMENT), "-q", "--out", str(out)] + [a for o in options for a in ("--set", o)]
 
@@ -124,6 +131,7 @@ def ns3_jobs(tmp_path_factory):
         "adaptive": cosim_run(tmp / "adaptive", ADAPTIVE + ["network.kind=ns3"]),
         "events": ["run", str(GRID), "-q", "--out", str(tmp / "events")] + [a for o in EVENTS + ["network.kind=ns3"]
                                                                              for a in ("--set", o)],
+        "bursts": cosim_run(tmp / "bursts", BURSTS + ["network.kind=ns3"]),
         "checks": CHECKS,
     }
     (tmp / "jobs.json").write_text(json.dumps(jobs))
@@ -323,6 +331,22 @@ def test_network_events_on_ns3_reroute_as_on_the_python_network(tmp_path, ns3_jo
         assert all(not f["dropped"] for f in flows if f["loop"] != "loop2")
         assert r["events"][0]["lost"] > 0 and r["events"][1]["lost"] == 0
     assert any(f["dropped_by_reason"].get("link down") for f in ns3["network"]["flows"])
+
+
+@needs_ns3
+def test_loss_bursts_and_a_rate_step_on_ns3_as_on_the_python_network(tmp_path, ns3_jobs):
+    """90 % loss on every link for 5 s loses about as many packets on both backends (the
+    retry limit gives up on 0.9⁷ = 48 % of the packets, the queues overflow behind them), a
+    burst on n1—n4 only loses loop 1's; at 1 Mbit/s the single hop still carries all."""
+    ns3, python = report(ns3_jobs, "bursts"), python_run(tmp_path, "bursts", BURSTS)
+    kinds = [(e["t"], e["kind"], e.get("links"), e.get("rate")) for e in python["events"]]
+    assert [(e["t"], e["kind"], e.get("links"), e.get("rate")) for e in ns3["events"]] == kinds
+    assert [k[1] for k in kinds] == ["loss", "loss end", "rate", "rate", "loss", "loss end"]
+    for a, b in zip(python["events"], ns3["events"]):
+        assert b["lost"] == pytest.approx(a["lost"], rel=0.4, abs=20), (a["t"], a["lost"], b["lost"])
+    assert ns3["events"][0]["lost"] > 800 and ns3["events"][2]["lost"] == ns3["events"][3]["lost"] == 0
+    lost = {f["name"]: f["dropped_by_reason"] for f in ns3["network"]["flows"]}
+    assert all("channel loss" in v for v in lost.values())
 
 
 def test_an_ns3_experiment_is_checked_like_a_packet_one():

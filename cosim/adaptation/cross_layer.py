@@ -9,9 +9,13 @@ headers of the packets it handles — no entity reads another's state:
   ĉ_l = L·delivered / MAC service time (head of line → ACK, or → drop: the rate the MAC
   gives it while it has a packet, whatever the MAC); the delay prices μ_f the sources
   stamped into the headers (λ_l = Σ_{f∈F(l)} μ_f); its margin σ_l = φ'^{-1}(−ν_l/λ_l)
-  (eq. 33, φ profiled online by default); its congestion price ν_l ← ν_l·r_l^β with
-  r_l = (y_l + σ_l)/ĉ_l (:class:`RelativeStep`: the dual gradient of eq. 27 taken in log ν
-  and relative to the link's own ĉ_l). What it stamps into a frame's header *as the frame
+  (eq. 33, φ profiled online by default); its congestion price ν_l ← ν_l·r_l^β
+  (:class:`RelativeStep`: the dual gradient of eq. 27 taken in log ν, relative to the
+  capacity the constraint counts) on its constraint's ratio r_l: sharing a channel whose
+  transmitters all sense each other (and always on max-weight), the neighbourhood's time
+  share r_l = Σ_{k∈N[l]} y_k/c_k + σ_l/c_l, c_k the model's capacity of link k on the
+  network as it is (:meth:`CrossLayerFederate._price_link`); otherwise its own
+  r_l = (y_l + σ_l)/ĉ_l. What it stamps into a frame's header *as the frame
   goes through* (not at enqueue) is ν_l·r_l^{1/2}, a proportional term beside the integral
   (PI AQM) — and, sharing a channel (``adaptation.neighbour_prices``), the sum of those of
   its conflict neighbourhood N[l]: every link keeps the price of the channel around it and
@@ -25,8 +29,8 @@ headers of the packets it handles — no entity reads another's state:
 - **flow f, at its source**: each echoed measurement once (by its time stamp):
   μ_f ← μ_f·(d_f/D_f)^γ, the same relative step (its gain growing up to 8× while the
   violation keeps its sign; upwards at most (e^{1/4})^γ: past a knee d_f jumps to seconds);
-  μ_f at most the price at which eq. 33 would give its own link all of ĉ_l as margin
-  (anti-windup); μ_f and D_f go into the header of its packets.
+  μ_f at most the price at which eq. 33 would give its own link all of its capacity as
+  margin (anti-windup); μ_f and D_f go into the header of its packets.
 - **loop h, at its controller**: κ_h = the sensor path price read from the last sensor
   packet + the control path price: its first hop's ν now (the controller's own link) and
   the rest echoed by the plant; rate z_h = U_h'^{-1}(κ_h) (eq. 32), T_h = L / z_h.
@@ -34,7 +38,9 @@ headers of the packets it handles — no entity reads another's state:
   adjustment once its inner loop has settled — at least ``outer_period`` s after the last
   step, and the mean T_h of the last ``settle_window`` s within ±``settle_band`` of the
   window before, or T_h moving away from D_h (settling cannot flip the sign the step
-  needs) — starting from the W^l bound D^l of the model (``adaptation.capacity``).
+  needs) — starting from the W^l bound D^l of the model (``adaptation.capacity``), the step
+  halved at each decrease and D_h kept once the step is below ε/2, until T_h moves a
+  quarter away or the network changes.
 
 Start (``adaptation.start``): ``model`` — every ν_l at the model's price scale ν0 and μ_f at
 the model's scale μ0_f; ``cold`` — prices consistent with the initial sampling periods, each
@@ -139,7 +145,9 @@ class AdaptiveSampling:
 class LinkState:
     link: object
     phi: object = None  # the link delay model φ_l(σ)
-    c_model: float = 0.0  # the model's capacity of this link (before anything was measured)
+    c_model: float = 0.0  # the model's capacity of this link at the start
+    c: float = 0.0  # ... and on the network as it is now (network.events), its time-share constraint's
+    one_domain: bool = True  # its neighbourhood's transmitters all sense each other: c is what they carry
     nu: float = 0.0
     nu_unit: float = 0.0  # the smallest price step's scale: the link's start price
     sigma: float = 0.0
@@ -187,6 +195,7 @@ class CrossLayerFederate:
 
         a = experiment.adaptation
         self.params = a
+        self._spec = experiment.network
         self.net = network_federate.network
         self.network_federate = network_federate
         self.bits = 8 * experiment.network.packet_size
@@ -205,7 +214,7 @@ class CrossLayerFederate:
                 s.phi = ProfiledDelay(float(self.bits))
             elif s.phi is None:
                 s.phi = QueueDelay(float(self.bits))
-            s.c_hat = s.c_model
+            s.c_hat = s.c = s.c_model
             s.stepper = RelativeStep(a.beta)
         for lp in loops:
             lp.steppers = {"sensor": RelativeStep(a.gamma, MU_GAIN, MU_UP),
@@ -220,6 +229,7 @@ class CrossLayerFederate:
             nb = model.conflict
             index = {(s.link.src, s.link.dst): i for i, s in enumerate(self.links)}
             self._neighbours = [[index[n] for n in nb.neighbors((s.link.src, s.link.dst)) if n in index] for s in self.links]
+            self._domains(self.net.topology)
             self._stamp_neighbour_prices()
         # NOTES: without a floor on σ the iteration diverges (μ = 0 at the start → σ → 0)
         self.sigma_min = self.bits / (10 * max(lp.D for lp in loops))
@@ -291,7 +301,7 @@ class CrossLayerFederate:
         if s is None:
             a = self.params
             c = float(np.mean([x.c_model for x in self.links]))
-            s = LinkState(link, c_model=c, c_hat=c, stepper=RelativeStep(a.beta),
+            s = LinkState(link, c_model=c, c=c, c_hat=c, stepper=RelativeStep(a.beta),
                           phi=ProfiledDelay(float(self.bits)) if a.delay_model == "profiled" else QueueDelay(float(self.bits)),
                           counters=(link.stats.sent, link.stats.delivered, link.service_time, t))
             s.nu = s.nu_unit = s.stamp = link.price = link.nu = self.nu0 * a.start_scale
@@ -303,13 +313,18 @@ class CrossLayerFederate:
         return s
 
     def _network_now(self) -> tuple:
-        return (id(getattr(self.net, "topology", None)), tuple(getattr(s.link, "up", True) for s in self.links))
+        return (id(getattr(self.net, "topology", None)), tuple(getattr(s.link, "up", True) for s in self.links),
+                self._data_rate())
+
+    def _data_rate(self):
+        return getattr(getattr(self.net, "mac", None), "data_rate", None)  # (a rate step: network.events)
 
     def _conflicts_now(self, topology) -> None:
-        """Each link's conflict neighbourhood on the network as it is now (a node moved, went
-        down or came up: network.events), under the model's interference model; links that
-        are down have none and are in none."""
-        from network.conflict import conflict_graph
+        """Each link's conflict neighbourhood and capacity c_l on the network as it is now (a
+        node moved, went down or came up, the rate stepped: network.events), under the model's
+        interference model and capacity kind; links that are down have none and are in none."""
+        from cosim.adaptation.network_model import link_capacities
+        from network.conflict import conflict_graph, link_order
 
         up = [i for i, s in enumerate(self.links) if getattr(s.link, "up", True)]
         keys = [(self.links[i].link.src, self.links[i].link.dst) for i in up]
@@ -318,6 +333,12 @@ class CrossLayerFederate:
         self._neighbours = [[] for _ in self.links]
         for key, i in index.items():
             self._neighbours[i] = sorted(index[n] for n in g.neighbors(key) if n in index)
+        self._domains(topology)
+        if keys:
+            rate = self._data_rate()
+            spec = self._spec if rate is None else self._spec.model_copy(update={"capacity": rate})
+            for key, c in zip(link_order(g), link_capacities(spec, g, self.model.capacity_kind)):
+                self.links[index[key]].c = float(c)
 
     def time_advance_grant(self, time: Time) -> None:
         t = time[0]
@@ -331,8 +352,12 @@ class CrossLayerFederate:
         if self._neighbours is not None and (changed or self._network_now() != self._network_seen):
             self._network_seen = self._network_now()
             self._conflicts_now(self.net.topology)
+            self._restart_table_one()
         for state in self.links:
-            self._update_link(state, t)
+            self._measure_link(state, t)
+        for i, state in enumerate(self.links):
+            if state.window:  # (a link just brought into a route has measured nothing yet)
+                self._price_link(i, t)
         if self._neighbours is not None:
             self._stamp_neighbour_prices()
         for loop in self.loops:
@@ -346,20 +371,25 @@ class CrossLayerFederate:
 
     # ---------------------------------------------------------------- the entities
 
-    def _update_link(self, s: LinkState, t: float) -> None:
-        """A link's estimators over the last ``window`` s and its price step.
+    def _time_shared(self, s: LinkState) -> bool:
+        return self._neighbours is not None and s.one_domain
+
+    def _capacity(self, s: LinkState) -> float:
+        """What link l's load and margin are measured against: its neighbourhood's c_l when
+        it keeps the time-share constraint, its own ĉ_l otherwise."""
+        return s.c if self._time_shared(s) else s.c_hat
+
+    def _measure_link(self, s: LinkState, t: float) -> None:
+        """A link's estimators over the last ``window`` s.
 
         y_l: packets offered to its queue (the dropped ones too: a full queue is congestion);
         ĉ_l = L · delivered / MAC service time (head of line → ACK, or → drop: the rate the
         MAC gives this link while it has a packet; a packet the MAC gave up on cost service
-        time and delivered nothing). ν_l takes a step on (y_l + σ_l)/ĉ_l relative to its own
-        size (:class:`RelativeStep`: from any start the price moves by a factor per update).
+        time and delivered nothing); φ_l's profile; λ_l from the headers.
         """
         link = s.link
         if t <= s.counters[3]:
             return  # (a link just brought into a route: nothing measured yet)
-        # delivered hops over the service time of all (a packet the MAC gave up on cost
-        # service time and delivered nothing: drops lower the capacity the link has)
         now = (link.stats.sent, link.stats.delivered, link.service_time, t)
         s.window.append(tuple(x - y for x, y in zip(now, s.counters)))
         s.counters = now
@@ -376,13 +406,34 @@ class CrossLayerFederate:
             s.delay_samples, s.delay_sum = stats.delivered, stats.delay_sum
         # λ_l = Σ_{f∈F(l)} μ_f from the delay prices in the headers (eq. 33)
         s.lam = sum(link.mu_seen.values())
-        s.sigma = margin_from_prices(s.phi, s.nu, s.lam, self.sigma_min, s.c_hat)
-        ratio = (s.y + s.sigma) / s.c_hat
+
+    def _price_link(self, i: int, t: float) -> None:
+        """ν_l's step on its constraint's demand/supply ratio, relative to its own size
+        (:class:`RelativeStep`: from any start the price moves by a factor per update).
+
+        Sharing a channel (neighbour prices on), the constraint is the time share of l's
+        conflict neighbourhood N[l], Σ_{k∈N[l]} y_k/c_k + σ_l/c_l ≤ 1 (Λ's clique
+        constraint, with the neighbourhood for the clique: Xue, Li & Nahrstedt 2006),
+        c_k the model's capacity of link k on the network as it is (``adaptation.capacity``;
+        calibrated: what the MAC carries saturated). The load is smooth in the rates —
+        the per-link ĉ_l under contention is not: it counts the waiting for the
+        neighbours, swings with who wins the channel, and rings about a MAC's knee.
+        Without neighbour prices it is the link's own, (y_l + σ_l)/ĉ_l.
+        """
+        s = self.links[i]
+        cap = self._capacity(s)
+        if self._time_shared(s):
+            load = s.y / s.c + sum(self.links[j].y / self.links[j].c for j in self._neighbours[i])
+        else:
+            load = s.y / s.c_hat
+        s.sigma = margin_from_prices(s.phi, s.nu, s.lam, self.sigma_min, cap)
+        ratio = load + s.sigma / cap
         s.nu = s.stepper(s.nu, ratio, s.nu_unit)
         # what the link stamps: ν_l and a proportional term on the same ratio (a PI price, as
         # PI AQM, Hollot et al. 2002): the integral alone, behind the estimators' window, rings
-        # around a MAC's knee where ĉ_l drops as the queue builds
+        # around a MAC's knee
         s.stamp = s.nu * min(max(ratio, 1.0 / math.e), math.e) ** PROPORTIONAL
+        link = s.link
         link.price, link.nu = s.stamp, s.nu
         if self.trace is not None:
             self.trace.write(self._link_channel, t, LINK_FORMAT % (t, link.name.encode(), s.nu, s.sigma, s.y, s.c_hat, s.lam))
@@ -395,13 +446,13 @@ class CrossLayerFederate:
             if flow.violation_echoed is not None and stamp > lp.echo_used[name]:
                 # a new measurement from the destination (each echo is integrated once); the
                 # step relative to μ_f, or to its scale when μ_f ≈ 0: the μ at which eq. 33
-                # gives the source's own link all of ĉ_l as margin — and no more than that
+                # gives the source's own link all of its capacity as margin — and no more than that
                 # (anti-windup: beyond it μ_f buys no margin)
                 lp.echo_used[name] = stamp
                 if not flow.net_flow.route:
                     continue  # no route now (network.events): nothing to price
                 first = self._by_link[flow.net_flow.route[0]]
-                unit = first.link.price / abs(float(first.phi.dphi(first.c_hat)))  # (the price it stamps: > 0)
+                unit = first.link.price / abs(float(first.phi.dphi(self._capacity(first))))  # (the price it stamps: > 0)
                 lp.mu[name] = min(unit, lp.steppers[name](lp.mu[name], flow.violation_echoed, unit))
             flow.mu = lp.mu[name]
         # κ_h: the sensor path price read at the controller + the control path price: its
@@ -441,17 +492,49 @@ class CrossLayerFederate:
         return (m1 > m0 and m1 - lp.D > a.epsilon) or (m1 < m0 and m1 < lp.D)
 
     def _table_one_step(self, lp: LoopState, t: float) -> None:
-        """One step of Table I on D_h, from the mean sampling time over the settle window."""
-        T = float(np.mean([x for s, x in lp.recent if s > t - self.params.settle_window + 1e-9]))
-        lp.last_step = t
+        """One step of Table I on D_h, from the mean sampling time over the settle window.
+
+        The step is a_h/2^(m−1), halved at each decrease (the paper's a_h/m shrinks so slowly
+        that, on measured T_h, D_h dithers by ε about its answer for minutes, and each step
+        kicks T_h); once it is below ε/2 the answer is bracketed and D_h stays — until T_h
+        moves more than a quarter away from it or the network changes
+        (:meth:`_restart_table_one`)."""
         eps = self.params.epsilon
+        T = float(np.mean([x for s, x in lp.recent if s > t - self.params.settle_window + 1e-9]))
+        step = lp.step / 2 ** (lp.m - 1)
+        if step < eps / 2:
+            if abs(T - lp.D) <= 0.25 * lp.D:
+                return
+            self._restart_table_one([lp])  # the loop's network is another one now: search again
+            step = lp.step
+        lp.last_step = t
         if 0 <= T - lp.D <= eps:
             return  # optimal: 0 ≤ T_h − D_h ≤ ε
         if lp.D < T - eps:
-            lp.D += lp.step / lp.m
+            lp.D += step
         elif lp.D > T:
-            lp.D -= lp.step / lp.m
+            lp.D -= step
             lp.m += 1
+
+    def _domains(self, topology) -> None:
+        """Which links keep the time-share constraint of their neighbourhood: on max-weight
+        all (its slot is exact per link; where N[l] is not a clique the constraint is
+        conservative — it implies every clique's — and the prices settle, measured: the
+        multi-hop grid in 20-26 s at T = 13.9 / 19.6 / 13.9 ms, against 9.3-11.5 ms never
+        settling with the links' own constraints); on DCF those whose neighbourhood's
+        transmitters all sense each other, where c_l, Bianchi's saturation throughput of
+        those contenders, is what they carry — elsewhere hidden terminals collide more than
+        c_l counts, and the link keeps its own measured constraint."""
+        if self._spec.mac != "dcf":
+            return
+        pos, cs = topology.positions, topology.cs_range
+        for s, nb in zip(self.links, self._neighbours):
+            senders = sorted({s.link.src, *(self.links[j].link.src for j in nb)})
+            s.one_domain = all(math.dist(pos[a], pos[b]) <= cs + 1e-9 for i, a in enumerate(senders) for b in senders[i + 1:])
+
+    def _restart_table_one(self, loops=None) -> None:
+        for lp in self.loops if loops is None else loops:
+            lp.m = 1
 
     def summary(self) -> dict:
         from cosim.adaptation.delay_tuning import model_summary

@@ -427,10 +427,10 @@ class Adaptation(Strict):
     ``beta`` and ``gamma`` are the dimensionless price step sizes, scaled per link and
     flow by their own size (:class:`cosim.adaptation.price_steps.RelativeStep`: a price moves by at most
     e^±beta, e^±gamma per update); links measure over the last ``window`` s. The delay
-    requirements take one step of Table I (initial step ``adjustment`` s, tolerance
-    ``epsilon`` s) once a loop's inner loop has settled: at least ``outer_period`` s after
-    the last step, its mean T_h over the last ``settle_window`` s within ±``settle_band`` of
-    the window before. ``delay_model``: the link delay φ(σ) the margins use — ``profiled``
+    requirements take one step of Table I (initial step ``adjustment`` s, halved at each
+    decrease; tolerance ``epsilon`` s; D_h kept once the step is below ε/2) once a loop's
+    inner loop has settled: at least ``outer_period`` s after the last step, its mean T_h
+    over the last ``settle_window`` s within ±``settle_band`` of the window before. ``delay_model``: the link delay φ(σ) the margins use — ``profiled``
     (fitted online from measured delays and margins, as the paper does) or ``analytic``
     (L/σ, the model's).
     ``neighbour_prices``: each hop stamps into the headers the sum of the prices of its

@@ -108,18 +108,22 @@ def test_the_single_hop_finds_the_knee_from_any_start(mac):
     for name, lps in loops.items():
         for lp in lps:
             assert loss(lp) <= (0.02 if name == "cold from 5 ms" else 0.01), (name, lp.name, loss(lp))
-            # found in seconds, from starts 2.5-10x away: from 10 s on its median within ±5 %
-            # of where it ends, and at least half the time within ±10 % of it (measured:
-            # 60-93 %). Issue 13 asks for
-            # ±5 % *staying* from 30 s on, which is not met: at the knee a burst's delay
-            # jumps to seconds and T_h jumps back up by 15-55 % for a second or two (README,
-            # "Cross-layer")
+            # found in seconds, from starts 2.5-10x away. Max-weight: settled (within ±5 % of
+            # where it ends, and staying) by 30 s (issue 13; measured 4.6-19.8 s). DCF: within
+            # ±15 % from 30 s on (measured −8.4 … +10.2 %; the old per-link prices jumped by
+            # 15-55 %) — the ±5 % issue 13 asks for is not met: with aligned instants the 95th
+            # percentile of the delay is the burst's, flat in T_h above the knee, so a flow's
+            # delay price has next to no gain there and drifts (README, "Cross-layer")
             t, T = np.array(lp.history.column("t")), np.array(lp.history.column("T"))
             late = T[t >= 10] / final(lp) - 1
-            near = np.mean(np.abs(late) < 0.10)
-            print(f"{mac} {name} {lp.name}: from 10 s median {np.median(late):+.1%}, {near:.0%} within ±10 %, "
-                  f"extremes {late.min():+.1%} {late.max():+.1%}")
-            assert abs(np.median(late)) < 0.05 and near > 0.5, (name, lp.name)
+            after = T[t >= 30] / final(lp) - 1
+            print(f"{mac} {name} {lp.name}: settled at {settle_time(t, T)} s, from 30 s within "
+                  f"{after.min():+.1%} … {after.max():+.1%}")
+            assert abs(np.median(late)) < 0.05, (name, lp.name)
+            if mac == "maxweight":
+                assert (settle_time(t, T) or math.inf) <= 30, (name, lp.name, settle_time(t, T))
+            else:
+                assert np.max(np.abs(after)) < 0.15, (name, lp.name, after.min(), after.max())
 
 
 def test_the_grid_from_a_cold_start_gives_the_middle_loop_the_largest_delay_requirement_and_period():

@@ -61,11 +61,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cosim.adaptation.double_price import margin_from_prices, rate_from_price
+from cosim.adaptation.network_model import link_attempts, link_capacities
 from cosim.adaptation.optimization import ProfiledDelay, QueueDelay, network_model
 from cosim.adaptation.price_steps import RelativeStep
 from cosim.analysis.settling import settle_time
 from cosim.federates.rti import Time
 from cosim.federates.series import DecimatedSeries
+from network.conflict import link_order
 
 # a delay price whose violation keeps its sign speeds up to this many times γ: above a MAC's
 # knee the delay barely depends on the rate (DCF's aligned bursts: p95 ≈ 12 ms from T = 13
@@ -114,6 +116,12 @@ LOOP_FORMAT = (b'{"t":%r,"loop":"%s","kappa":%s,"rate":%s,"T":%s,"D":%s,"mu_sens
                b'"delay_control":%s,"violation_sensor":%s,"violation_control":%s}')
 
 
+def _attempts(link) -> int:
+    """DATA frames the link has sent (the Python network's Link, or ns-3's from its glue)."""
+    a = getattr(link, "attempts", None)
+    return a if a is not None else link.stats.attempts
+
+
 def _json_number(x: float) -> bytes:
     """x as JSON: null where it is not finite (a lost packet's delay counts as beyond any bound)."""
     return repr(x).encode() if math.isfinite(x) else b"null"
@@ -148,13 +156,15 @@ class LinkState:
     c_model: float = 0.0  # the model's capacity of this link at the start
     c: float = 0.0  # ... and on the network as it is now (network.events), its time-share constraint's
     one_domain: bool = True  # its neighbourhood's transmitters all sense each other: c is what they carry
+    attempts_ref: float = 1.0  # DATA attempts per packet c counts (network_model.link_attempts) ...
+    attempts: float = 1.0  # ... and those it took, over the window
     nu: float = 0.0
     nu_unit: float = 0.0  # the smallest price step's scale: the link's start price
     sigma: float = 0.0
     c_hat: float = 0.0
     y: float = 0.0
     lam: float = 0.0
-    counters: tuple = (0, 0, 0.0, 0.0)  # sent, delivered, service time, t at the last update
+    counters: tuple = (0, 0, 0.0, 0.0, 0)  # sent, delivered, service time, t, attempts at the last update
     window: deque = field(default_factory=deque)  # per update: Δ of the counters
     stepper: object = None  # RelativeStep of ν_l
     stamp: float = 0.0  # the price it stamps into headers
@@ -209,7 +219,9 @@ class CrossLayerFederate:
         used = {link: i for i, link in enumerate(model.links)}
         self.links = [LinkState(l, c_model=float(model.capacity[used[(l.src, l.dst)]]), phi=model.phi[used[(l.src, l.dst)]])
                       for l in self.net.link_list if (l.src, l.dst) in used]
+        ref = dict(zip(link_order(model.conflict), link_attempts(self._spec, model.conflict, model.capacity_kind)))
         for s in self.links:
+            s.attempts_ref = s.attempts = float(ref.get((s.link.src, s.link.dst), 1.0))
             if a.delay_model == "profiled":  # φ_l fitted online to this link's (σ, delay) measurements
                 s.phi = ProfiledDelay(float(self.bits))
             elif s.phi is None:
@@ -303,7 +315,7 @@ class CrossLayerFederate:
             c = float(np.mean([x.c_model for x in self.links]))
             s = LinkState(link, c_model=c, c=c, c_hat=c, stepper=RelativeStep(a.beta),
                           phi=ProfiledDelay(float(self.bits)) if a.delay_model == "profiled" else QueueDelay(float(self.bits)),
-                          counters=(link.stats.sent, link.stats.delivered, link.service_time, t))
+                          counters=(link.stats.sent, link.stats.delivered, link.service_time, t, _attempts(link)))
             s.nu = s.nu_unit = s.stamp = link.price = link.nu = self.nu0 * a.start_scale
             s.delay_samples, s.delay_sum = link.stats.delivered, link.stats.delay_sum
             self.links.append(s)
@@ -323,8 +335,7 @@ class CrossLayerFederate:
         """Each link's conflict neighbourhood and capacity c_l on the network as it is now (a
         node moved, went down or came up, the rate stepped: network.events), under the model's
         interference model and capacity kind; links that are down have none and are in none."""
-        from cosim.adaptation.network_model import link_capacities
-        from network.conflict import conflict_graph, link_order
+        from network.conflict import conflict_graph
 
         up = [i for i, s in enumerate(self.links) if getattr(s.link, "up", True)]
         keys = [(self.links[i].link.src, self.links[i].link.dst) for i in up]
@@ -337,8 +348,9 @@ class CrossLayerFederate:
         if keys:
             rate = self._data_rate()
             spec = self._spec if rate is None else self._spec.model_copy(update={"capacity": rate})
-            for key, c in zip(link_order(g), link_capacities(spec, g, self.model.capacity_kind)):
-                self.links[index[key]].c = float(c)
+            kind = self.model.capacity_kind
+            for key, c, a in zip(link_order(g), link_capacities(spec, g, kind), link_attempts(spec, g, kind)):
+                self.links[index[key]].c, self.links[index[key]].attempts_ref = float(c), float(a)
 
     def time_advance_grant(self, time: Time) -> None:
         t = time[0]
@@ -374,6 +386,13 @@ class CrossLayerFederate:
     def _time_shared(self, s: LinkState) -> bool:
         return self._neighbours is not None and s.one_domain
 
+    @staticmethod
+    def _carried(s: LinkState) -> float:
+        """c_l less what its channel takes: scaled by the attempts per packet c_l counts over
+        those the link took, where it took more (max-weight through a 50 % loss burst: 2.0
+        against 1; :func:`cosim.adaptation.network_model.link_attempts`)."""
+        return s.c * min(1.0, s.attempts_ref / s.attempts) if s.attempts > 0 else s.c
+
     def _capacity(self, s: LinkState) -> float:
         """What link l's load and margin are measured against: its neighbourhood's c_l when
         it keeps the time-share constraint, its own ĉ_l otherwise."""
@@ -390,13 +409,15 @@ class CrossLayerFederate:
         link = s.link
         if t <= s.counters[3]:
             return  # (a link just brought into a route: nothing measured yet)
-        now = (link.stats.sent, link.stats.delivered, link.service_time, t)
+        now = (link.stats.sent, link.stats.delivered, link.service_time, t, _attempts(link))
         s.window.append(tuple(x - y for x, y in zip(now, s.counters)))
         s.counters = now
         if len(s.window) > self.window:
             s.window.popleft()
-        sent, served, service, span = (sum(col) for col in zip(*s.window))
+        sent, served, service, span, attempts = (sum(col) for col in zip(*s.window))
         s.y = sent * self.bits / span
+        if attempts:
+            s.attempts = attempts / max(served, 0.5)
         if service > 0:
             s.c_hat = max(served, 0.5) * self.bits / service  # (none delivered: at most half a packet)
         if hasattr(s.phi, "add"):  # profile φ: the margin the link had, and the delay it gave
@@ -423,7 +444,7 @@ class CrossLayerFederate:
         s = self.links[i]
         cap = self._capacity(s)
         if self._time_shared(s):
-            load = s.y / s.c + sum(self.links[j].y / self.links[j].c for j in self._neighbours[i])
+            load = s.y / self._carried(s) + sum(self.links[j].y / self._carried(self.links[j]) for j in self._neighbours[i])
         else:
             load = s.y / s.c_hat
         s.sigma = margin_from_prices(s.phi, s.nu, s.lam, self.sigma_min, cap)
@@ -520,7 +541,7 @@ class CrossLayerFederate:
         """Which links keep the time-share constraint of their neighbourhood: on max-weight
         all (its slot is exact per link; where N[l] is not a clique the constraint is
         conservative — it implies every clique's — and the prices settle, measured: the
-        multi-hop grid in 20-26 s at T = 13.9 / 19.6 / 13.9 ms, against 9.3-11.5 ms never
+        multi-hop grid in 28-37 s at T = 13.9 / 19.6 / 13.9 ms, against 9.3-11.5 ms never
         settling with the links' own constraints); on DCF those whose neighbourhood's
         transmitters all sense each other, where c_l, Bianchi's saturation throughput of
         those contenders, is what they carry — elsewhere hidden terminals collide more than

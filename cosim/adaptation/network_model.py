@@ -43,7 +43,7 @@ from network.conflict import INTERFERENCE_MODELS, CapacityRegion, conflict_graph
 from network.maxweight_sets import MaxWeightScheduler
 
 __all__ = ["CAPACITY_KINDS", "QueueDelay", "ProfiledDelay", "NetworkModel", "build_model", "network_model",
-           "link_capacities"]
+           "link_capacities", "link_attempts"]
 
 CAPACITY_KINDS = ("nominal", "calibrated")
 # the conflict graph of the MAC that runs: DCF's frames are DATA+ACK exchanges, max-weight's slots carry DATA only
@@ -297,6 +297,17 @@ def link_capacities(spec, conflict, kind: str = "calibrated") -> np.ndarray:
         memo[k] = dcf_capacity(k, spec.packet_size, cw_min=d.cw_min, cw_max=d.cw_max, retry_limit=d.short_retry_limit,
                                data_rate=spec.capacity, basic_rate=d.basic_rate, rts_threshold=d.rts_threshold)
     return np.array([memo[n[l]] for l in links])
+
+
+def link_attempts(spec, conflict, kind: str = "calibrated") -> np.ndarray:
+    """Per link of ``conflict``, the DATA attempts per delivered packet beyond which c_l shrinks
+    (c_l · a/attempts): a collision-free schedule (max-weight) carries one packet per attempt,
+    so every extra attempt is airtime the channel took (loss, interference). On DCF none
+    (inf): a sender cannot tell a collision from a loss, and the collisions of packets sent
+    together overlap and cost little air — ns-3 takes 2.08 attempts per packet on the single
+    hop at T = 20 ms, aligned, and still carries up to its knee; c_l (Bianchi's) already
+    counts saturated collisions, and the delay price sees what the channel loses."""
+    return np.full(len(link_order(conflict)), 1.0 if spec.mac == "maxweight" else math.inf)
 
 
 def network_model(experiment, delay=None, capacity: str | None = None, **kw) -> NetworkModel:

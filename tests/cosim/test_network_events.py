@@ -102,3 +102,30 @@ def test_the_prices_conflict_neighbourhoods_follow_the_network():
     for i, s in enumerate(cl.links):
         if "n6" in (s.link.src, s.link.dst):
             assert not s.link.up and cl._neighbours[i] == [] and i not in {j for nb in cl._neighbours for j in nb}
+
+
+def test_the_single_hop_rides_out_a_loss_burst_and_returns():
+    """Issue 17: 50 % loss on every link for 20 s (max-weight, adaptive): T_h lengthens during
+    the burst — each extra attempt is airtime the channel took, so each link counts less
+    capacity (c_l · 1/attempts) — and is back within ±5 % of its value before, and staying,
+    within 30 s after it (measured over 180 s: 8.21 → 30.5 ms mean, back 5.4 s after)."""
+    import contextlib
+
+    import numpy as np
+
+    from cosim.run import build, load_models, simulate
+
+    exp, _ = load_experiment(ROOT / "experiments" / "single_hop.yaml",
+                             ["duration=90", "trace.level=off",
+                              "network.events=[{at: 30, until: 50, loss: {model: bernoulli, p: 0.5}}]"])
+    with contextlib.ExitStack() as stack:
+        scenario = build(exp, load_models(exp, stack), None)
+        simulate(scenario, 90.0, False)
+    for lp in scenario.cross_layer.loops:
+        t, T = np.array(lp.history.column("t")), np.array(lp.history.column("T"))
+        before, during = T[(t >= 20) & (t < 30)].mean(), T[(t >= 30) & (t < 50)].mean()
+        after = T[t >= 50]
+        outside = np.nonzero(np.abs(after / before - 1) > 0.05)[0]
+        back = t[t >= 50][outside[-1] + 1] - 50 if len(outside) else 0.0
+        print(f"{lp.name}: T {1e3 * before:.2f} ms before, {1e3 * during:.1f} during, back {back:.1f} s after")
+        assert during > 2.5 * before and back <= 30, (lp.name, before, during, back)

@@ -154,7 +154,7 @@ class LinkState:
     link: object
     phi: object = None  # the link delay model φ_l(σ)
     c_model: float = 0.0  # the model's capacity of this link at the start
-    c: float = 0.0  # ... and on the network as it is now (network.events), its time-share constraint's
+    c: float = 0.0  # ... and on the network as it is now (network.events): what its time share counts
     one_domain: bool = True  # its neighbourhood's transmitters all sense each other: c is what they carry
     attempts_ref: float = 1.0  # DATA attempts per packet c counts (network_model.link_attempts) ...
     attempts: float = 1.0  # ... and those it took, over the window
@@ -329,6 +329,7 @@ class CrossLayerFederate:
                 self._data_rate())
 
     def _data_rate(self):
+        """The MAC's data rate now (None on ns-3, whose rate steps leave the capacities)."""
         return getattr(getattr(self.net, "mac", None), "data_rate", None)  # (a rate step: network.events)
 
     def _conflicts_now(self, topology) -> None:
@@ -432,14 +433,15 @@ class CrossLayerFederate:
         """ν_l's step on its constraint's demand/supply ratio, relative to its own size
         (:class:`RelativeStep`: from any start the price moves by a factor per update).
 
-        Sharing a channel (neighbour prices on), the constraint is the time share of l's
-        conflict neighbourhood N[l], Σ_{k∈N[l]} y_k/c_k + σ_l/c_l ≤ 1 (Λ's clique
-        constraint, with the neighbourhood for the clique: Xue, Li & Nahrstedt 2006),
-        c_k the model's capacity of link k on the network as it is (``adaptation.capacity``;
-        calibrated: what the MAC carries saturated). The load is smooth in the rates —
-        the per-link ĉ_l under contention is not: it counts the waiting for the
-        neighbours, swings with who wins the channel, and rings about a MAC's knee.
-        Without neighbour prices it is the link's own, (y_l + σ_l)/ĉ_l.
+        Sharing a channel (neighbour prices on) whose neighbourhood is one collision domain
+        (:meth:`_domains`), the constraint is the time share of l's conflict neighbourhood
+        N[l], Σ_{k∈N[l]} y_k/c_k + σ_l/c_l ≤ 1 (Λ's clique constraint, with the
+        neighbourhood for the clique: Xue, Li & Nahrstedt 2006), c_k the model's capacity of
+        link k on the network as it is (``adaptation.capacity``; calibrated: what the MAC
+        carries saturated), less what the channel takes (:meth:`_carried`). The load is
+        smooth in the rates — the per-link ĉ_l under contention is not: it counts the
+        waiting for the neighbours, swings with who wins the channel, and rings about a
+        MAC's knee. Otherwise it is the link's own, (y_l + σ_l)/ĉ_l.
         """
         s = self.links[i]
         cap = self._capacity(s)

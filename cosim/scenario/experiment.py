@@ -430,9 +430,9 @@ class Adaptation(Strict):
     requirements take one step of Table I (initial step ``adjustment`` s, halved at each
     decrease; tolerance ``epsilon`` s; D_h kept once the step is below ε/2) once a loop's
     inner loop has settled: at least ``outer_period`` s after the last step, its mean T_h
-    over the last ``settle_window`` s within ±``settle_band`` of the window before. ``delay_model``: the link delay φ(σ) the margins use — ``profiled``
-    (fitted online from measured delays and margins, as the paper does) or ``analytic``
-    (L/σ, the model's).
+    over the last ``settle_window`` s within ±``settle_band`` of the window before.
+    ``delay_model``: the link delay φ(σ) the margins use — ``profiled`` (fitted online from
+    measured delays and margins, as the paper does) or ``analytic`` (L/σ, the model's).
     ``neighbour_prices``: each hop stamps into the headers the sum of the prices of its
     conflict neighbourhood (clique prices: every link keeps the price of the channel around
     it; the flows that jam a link, hidden terminals included, pay for it) instead of its own

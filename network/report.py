@@ -11,7 +11,7 @@ def _num(x: float | None, digits: int = 10) -> float | None:
     return float(f"{x:.{digits}g}")
 
 
-def link_summary(link, duration: float) -> dict:
+def link_summary(link, duration: float, queued: int = 0) -> dict:
     d = link.stats.delays
     return {
         "name": link.name,
@@ -19,6 +19,7 @@ def link_summary(link, duration: float) -> dict:
         "delivered": link.stats.delivered,
         "dropped": link.stats.lost,
         "dropped_by_reason": dict(sorted(link.stats.dropped.items())),
+        "queued": queued,  # still on the link at the end: sent = delivered + dropped + queued
         "delay_mean": _num(d.mean) if d.count else None,
         "delay_p95": _num(d.quantile(0.95)) if d.count else None,   # within 0.1 % (network.sketch)
         "delay_max": _num(d.max) if d.count else None,
@@ -38,6 +39,6 @@ def network_summary(network, duration: float) -> dict:
     return {
         "mac": type(mac).__name__.lower(),
         "airtime": _num(airtime),
-        "links": [link_summary(l, duration) for l in network.link_list if l.stats.sent],
+        "links": [link_summary(l, duration, network.queued(l)) for l in network.link_list if l.stats.sent],
         "in_network": network.in_network(),
     }

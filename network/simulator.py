@@ -288,6 +288,11 @@ class Network:
     def run(self, until: float) -> None:
         self.sim.run(until)
 
+    def queued(self, link: Link) -> int:
+        """Packets on ``link`` now: in its queue or in the MAC's service on it (per hop:
+        sent = delivered + dropped + queued)."""
+        return len(link.queue) + sum(1 for p in self.mac.in_service() if p.hop < len(p.route) and p.route[p.hop] is link)
+
     def in_network(self, flow: Flow | None = None) -> int:
         """Packets queued or on the air (of ``flow``, or all)."""
         n = sum(1 for link in self.link_list for p in link.queue._q if flow is None or p.flow is flow)

@@ -57,6 +57,12 @@ def test_the_middle_row_reroutes_around_its_dead_relay_and_back(n6_down):
     flows = report["network"]["flows"]
     assert sum(f["sent"] for f in flows) == sum(f["delivered"] + f["dropped"] for f in flows) + report["network"]["in_network"]
     assert any(f["dropped_by_reason"].get("link down") for f in flows if f["loop"] == "loop2")
+    # ... and per hop: the links' own counters (a hop counts a packet offered, delivered to
+    # the next node, dropped there with a reason, or still on it at the end)
+    links = report["network"]["links"]
+    assert links and all(l["sent"] == l["delivered"] + l["dropped"] + l["queued"] for l in links)
+    assert sum(l["queued"] for l in links) == report["network"]["in_network"]
+    assert any(l["dropped_by_reason"].get("link down") for l in links if "n6" in l["name"])
 
 
 def test_the_events_replay_and_repeat(n6_down, tmp_path):

@@ -219,7 +219,7 @@ class CrossLayerFederate:
         used = {link: i for i, link in enumerate(model.links)}
         self.links = [LinkState(l, c_model=float(model.capacity[used[(l.src, l.dst)]]), phi=model.phi[used[(l.src, l.dst)]])
                       for l in self.net.link_list if (l.src, l.dst) in used]
-        ref = dict(zip(link_order(model.conflict), link_attempts(self._spec, model.conflict, model.capacity_kind)))
+        ref = dict(zip(link_order(model.conflict), link_attempts(self._spec, model.conflict)))
         for s in self.links:
             s.attempts_ref = s.attempts = float(ref.get((s.link.src, s.link.dst), 1.0))
             if a.delay_model == "profiled":  # φ_l fitted online to this link's (σ, delay) measurements
@@ -350,7 +350,7 @@ class CrossLayerFederate:
             rate = self._data_rate()
             spec = self._spec if rate is None else self._spec.model_copy(update={"capacity": rate})
             kind = self.model.capacity_kind
-            for key, c, a in zip(link_order(g), link_capacities(spec, g, kind), link_attempts(spec, g, kind)):
+            for key, c, a in zip(link_order(g), link_capacities(spec, g, kind), link_attempts(spec, g)):
                 self.links[index[key]].c, self.links[index[key]].attempts_ref = float(c), float(a)
 
     def time_advance_grant(self, time: Time) -> None:

@@ -299,7 +299,7 @@ def link_capacities(spec, conflict, kind: str = "calibrated") -> np.ndarray:
     return np.array([memo[n[l]] for l in links])
 
 
-def link_attempts(spec, conflict, kind: str = "calibrated") -> np.ndarray:
+def link_attempts(spec, conflict) -> np.ndarray:
     """Per link of ``conflict``, the DATA attempts per delivered packet beyond which c_l shrinks
     (c_l · a/attempts): a collision-free schedule (max-weight) carries one packet per attempt,
     so every extra attempt is airtime the channel took (loss, interference). On DCF none

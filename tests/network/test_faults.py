@@ -19,17 +19,15 @@ SIZE = 260
 
 def conserved(net: Network) -> bool:
     """sent = delivered + dropped + still in the network, for every flow and every hop."""
-    in_service = list(net.mac.in_service())
     for flow in net.flows:
         s = flow.stats
         if s.sent != s.delivered + s.lost + net.in_network(flow):
             return False
     for link in net.link_list:
         s = link.stats
-        here = len(link.queue) + sum(1 for p in in_service if p.hop < len(p.route) and p.route[p.hop] is link)
-        if s.sent != s.delivered + s.lost + here:
+        if s.sent != s.delivered + s.lost + net.queued(link):
             return False
-    return True
+    return sum(net.queued(link) for link in net.link_list) == net.in_network()
 
 
 def periodic(net: Network, flow, period: float, until: float) -> None:

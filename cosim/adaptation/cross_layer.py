@@ -28,7 +28,7 @@ headers of the packets it handles — no entity reads another's state:
   measured and echoed in the reverse flow's headers.
 - **flow f, at its source**: each echoed measurement once (by its time stamp):
   μ_f ← μ_f·(d_f/D_f)^γ, the same relative step (its gain growing up to 8× while the
-  violation keeps its sign; upwards at most (e^{1/4})^γ: past a knee d_f jumps to seconds);
+  violation keeps its sign and d_f/D_f is not near 1; upwards at most (e^{1/4})^γ: past a knee d_f jumps to seconds);
   μ_f at most the price at which eq. 33 would give its own link all of its capacity as
   margin (anti-windup); μ_f and D_f go into the header of its packets.
 - **loop h, at its controller**: κ_h = the sensor path price read from the last sensor
@@ -39,8 +39,8 @@ headers of the packets it handles — no entity reads another's state:
   step, and the mean T_h of the last ``settle_window`` s within ±``settle_band`` of the
   window before, or T_h moving away from D_h (settling cannot flip the sign the step
   needs) — starting from the W^l bound D^l of the model (``adaptation.capacity``), the step
-  halved at each decrease and D_h kept once the step is below ε/2, until T_h moves a
-  quarter away or the network changes.
+  halved at each decrease (at least ε/2; a decrease at least half the gap), and D_h kept once
+  0 ≤ T_h − D_h ≤ ε until T_h moves away from it or the network changes.
 
 Start (``adaptation.start``): ``model`` — every ν_l at the model's price scale ν0 and μ_f at
 the model's scale μ0_f; ``cold`` — prices consistent with the initial sampling periods, each
@@ -76,7 +76,15 @@ MU_GAIN = 8.0
 # ... and counts a violation d_f/D_f at most e^0.25 upwards: past a knee the delay jumps to
 # seconds, so the up-steps would otherwise dwarf the down-steps, and T_h would saw-tooth
 MU_UP = 0.25
+# ... and its gain grows only while d_f/D_f is more than e^±0.1 from 1: about the answer the
+# quantile of a 1-s window is noisy (collision chains lift it for a window at a time), and a
+# gain grown on that noise kicked T_h by 5-10 % (DCF single hop, measured)
+MU_NEAR = 0.1
 PROPORTIONAL = 0.5  # exponent of a link's proportional price term
+# Table I (:meth:`CrossLayerFederate._table_one_step`): the answer is kept while T_h stays
+# within this fraction of D_h (beyond ε) ...
+FOUND_BAND = 0.04
+TABLE_ONE_GAP = 0.5  # ... and a decrease closes at least this part of the gap D_h − T_h
 
 TRACE_LINK_SCHEMA = {
     "title": "cosim.LinkPrice",
@@ -184,6 +192,7 @@ class LoopState:
     tune: bool  # Table I on this loop's D_h
     step: float
     m: int = 1
+    found: bool = False  # Table I met 0 ≤ T_h − D_h ≤ ε: D_h kept while T_h stays near it
     mu: dict = field(default_factory=lambda: {"sensor": 0.0, "control": 0.0})
     echo_used: dict = field(default_factory=lambda: {"sensor": -1.0, "control": -1.0})  # time stamps integrated
     steppers: dict = field(default_factory=dict)  # RelativeStep of μ_f per flow
@@ -229,8 +238,8 @@ class CrossLayerFederate:
             s.c_hat = s.c = s.c_model
             s.stepper = RelativeStep(a.beta)
         for lp in loops:
-            lp.steppers = {"sensor": RelativeStep(a.gamma, MU_GAIN, MU_UP),
-                          "control": RelativeStep(a.gamma, MU_GAIN, MU_UP)}
+            lp.steppers = {"sensor": RelativeStep(a.gamma, MU_GAIN, MU_UP, MU_NEAR),
+                          "control": RelativeStep(a.gamma, MU_GAIN, MU_UP, MU_NEAR)}
         self._by_link = {s.link: s for s in self.links}
         self._utilities, self._model_summary = utilities, None
         self.nu0 = price_scale(model, utilities)
@@ -517,26 +526,32 @@ class CrossLayerFederate:
     def _table_one_step(self, lp: LoopState, t: float) -> None:
         """One step of Table I on D_h, from the mean sampling time over the settle window.
 
-        The step is a_h/2^(m−1), halved at each decrease (the paper's a_h/m shrinks so slowly
-        that, on measured T_h, D_h dithers by ε about its answer for minutes, and each step
-        kicks T_h); once it is below ε/2 the answer is bracketed and D_h stays — until T_h
-        moves more than a quarter away from it or the network changes
-        (:meth:`_restart_table_one`)."""
+        The step is a_h/2^(m−1), halved at each decrease and at least ε/2; a decrease closes
+        at least half the gap D_h − T_h (from a start far above the answer, D_h 18 → 13 ms
+        took 40 s at the halved steps). An increase relaxes the requirement and stays at the
+        halved step: raised by half the gap at once (30 ms on the grid over ns-3) μ_f
+        collapses, and the rates overshoot the knee into queue-full losses. Once 0 ≤ T_h − D_h ≤ ε (optimal) D_h is kept
+        while T_h stays within ``FOUND_BAND`` of it: the paper's a_h/m, or any step taken on a
+        measured T_h whose noise is wider than ε, dithers D_h about the answer for minutes and
+        each step kicks T_h. The search starts again where T_h moves away, from the full step
+        where it moved more than a quarter or the network changed (:meth:`_restart_table_one`)."""
         eps = self.params.epsilon
         T = float(np.mean([x for s, x in lp.recent if s > t - self.params.settle_window + 1e-9]))
-        step = lp.step / 2 ** (lp.m - 1)
-        if step < eps / 2:
-            if abs(T - lp.D) <= 0.25 * lp.D:
+        if lp.found:
+            if -FOUND_BAND * lp.D <= T - lp.D <= eps + FOUND_BAND * lp.D:
                 return
-            self._restart_table_one([lp])  # the loop's network is another one now: search again
-            step = lp.step
+            lp.found = False
+            if abs(T - lp.D) > 0.25 * lp.D:
+                self._restart_table_one([lp])  # the loop's network is another one now
         lp.last_step = t
         if 0 <= T - lp.D <= eps:
-            return  # optimal: 0 ≤ T_h − D_h ≤ ε
+            lp.found = True  # optimal: 0 ≤ T_h − D_h ≤ ε
+            return
+        step = max(lp.step / 2 ** (lp.m - 1), eps / 2)
         if lp.D < T - eps:
             lp.D += step
         elif lp.D > T:
-            lp.D -= step
+            lp.D -= max(step, TABLE_ONE_GAP * (lp.D - T))
             lp.m += 1
 
     def _domains(self, topology) -> None:
@@ -557,7 +572,7 @@ class CrossLayerFederate:
 
     def _restart_table_one(self, loops=None) -> None:
         for lp in self.loops if loops is None else loops:
-            lp.m = 1
+            lp.m, lp.found = 1, False
 
     def summary(self) -> dict:
         from cosim.adaptation.delay_tuning import model_summary

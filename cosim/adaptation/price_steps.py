@@ -20,15 +20,19 @@ class RelativeStep:
     The gain g adapts as in Rprop (Riedmiller & Braun 1993): ×``grow`` while the gradient
     keeps its sign (far from the answer: up to ``high``·step), ×``shrink`` when it flips
     (at the answer, measurement noise, a MAC's knee: down to ``low``·step), so the price
-    travels fast from any start and sits still once there.
+    travels fast from any start and sits still once there. Within ``near`` of the answer
+    (|log ratio| ≤ near) the gain does not grow but decays ×``decay``: a noisy measurement
+    about the answer keeps one sign for long stretches (a delay quantile that barely depends
+    on the rate, interrupted by spikes) and would otherwise read as travel.
     """
 
-    __slots__ = ("step", "gain", "sign", "high", "up")
-    grow, shrink, low = 1.2, 0.5, 0.25  # the gain stays within [low, high] × step
+    __slots__ = ("step", "gain", "sign", "high", "up", "near")
+    grow, shrink, low, decay = 1.2, 0.5, 0.25, 0.9  # the gain stays within [low, high] × step
 
-    def __init__(self, step: float, high: float = 1.0, up: float = 1.0) -> None:
+    def __init__(self, step: float, high: float = 1.0, up: float = 1.0, near: float = 0.0) -> None:
         self.step = self.gain = step
         self.high, self.up = high, up  # up: the largest log-ratio counted upwards
+        self.near = near
         self.sign = 0.0
 
     def __call__(self, price: float, ratio: float, unit: float) -> float:
@@ -36,6 +40,8 @@ class RelativeStep:
         sign = (g > 0) - (g < 0)
         if sign * self.sign < 0:
             self.gain = max(self.low * self.step, self.gain * self.shrink)
+        elif sign and abs(g) <= self.near:
+            self.gain = max(self.low * self.step, self.gain * self.decay)
         elif sign:
             self.gain = min(self.high * self.step, self.gain * self.grow)
         self.sign = sign

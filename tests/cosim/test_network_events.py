@@ -56,13 +56,13 @@ def test_the_middle_row_reroutes_around_its_dead_relay_and_back(n6_down):
         assert all(v["worst_error"] is not None and v["worst_error"] < 2.0 for v in e["loops"].values())
     flows = report["network"]["flows"]
     assert sum(f["sent"] for f in flows) == sum(f["delivered"] + f["dropped"] for f in flows) + report["network"]["in_network"]
-    assert any(f["dropped_by_reason"].get("link down") for f in flows if f["loop"] == "loop2")
     # ... and per hop: the links' own counters (a hop counts a packet offered, delivered to
     # the next node, dropped there with a reason, or still on it at the end)
     links = report["network"]["links"]
     assert links and all(l["sent"] == l["delivered"] + l["dropped"] + l["queued"] for l in links)
     assert sum(l["queued"] for l in links) == report["network"]["in_network"]
-    assert any(l["dropped_by_reason"].get("link down") for l in links if "n6" in l["name"])
+    # (whether n6 or a hop into it had a packet queued when it died depends on the rates the
+    # algorithm found: tests/network/test_faults.py drops a queue as link down deterministically)
 
 
 def test_the_events_replay_and_repeat(n6_down, tmp_path):
@@ -134,4 +134,5 @@ def test_the_single_hop_rides_out_a_loss_burst_and_returns():
         outside = np.nonzero(np.abs(after / before - 1) > 0.05)[0]
         back = t[t >= 50][outside[-1] + 1] - 50 if len(outside) else 0.0
         print(f"{lp.name}: T {1e3 * before:.2f} ms before, {1e3 * during:.1f} during, back {back:.1f} s after")
-        assert during > 2.5 * before and back <= 30, (lp.name, before, during, back)
+        # each packet takes two attempts on average, so the channel carries half: T_h at least doubles
+        assert during > 2.0 * before and back <= 30, (lp.name, before, during, back)

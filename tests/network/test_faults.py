@@ -60,6 +60,24 @@ def test_routes_go_around_a_node_that_is_down_and_come_back(mac):
     assert conserved(net)
 
 
+@pytest.mark.parametrize("mac", ["dcf", "maxweight"])
+def test_what_a_node_had_queued_when_it_goes_down_is_dropped_as_link_down(mac):
+    """n5 has 20 packets for n6 queued at once just before its radio goes off: every one
+    it has not delivered by then is dropped with reason link down, at that instant."""
+    net = Network(Topology(grid(3, 3, 200.0), 250, 250), mac=mac, rng=np.random.default_rng(1))
+    flow = net.add_flow("f", "n5", "n6")
+    schedule(net, [Fault(2.0, "down", node="n5")], detection=1.0)
+    for _ in range(20):
+        net.sim.schedule(1.995, net.send, flow, SIZE)
+    delivered = []
+    net.on_deliver = lambda packet, now: delivered.append(now)
+    net.run(2.0)
+    before = len(delivered)
+    net.run(4.0)
+    assert 0 < before < 20 and len(delivered) == before
+    assert flow.stats.dropped == {LINK_DOWN: 20 - before} and conserved(net)
+
+
 def test_a_node_moving_out_of_range_leaves_its_flow_without_a_route_until_it_returns():
     net = Network(Topology({"a": (0.0, 0.0), "b": (200.0, 0.0), "c": (400.0, 0.0)}, 250, 250), rng=np.random.default_rng(2))
     flow = net.add_flow("f", "a", "c")

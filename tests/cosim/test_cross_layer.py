@@ -108,22 +108,16 @@ def test_the_single_hop_finds_the_knee_from_any_start(mac):
     for name, lps in loops.items():
         for lp in lps:
             assert loss(lp) <= (0.02 if name == "cold from 5 ms" else 0.01), (name, lp.name, loss(lp))
-            # found in seconds, from starts 2.5-10x away. Max-weight: settled (within ±5 % of
-            # where it ends, and staying) by 30 s (issue 13; measured 4.6-19.8 s). DCF: within
-            # ±15 % from 30 s on (measured −8.4 … +10.2 %; the old per-link prices jumped by
-            # 15-55 %) — the ±5 % issue 13 asks for is not met: with aligned instants the 95th
-            # percentile of the delay is the burst's, flat in T_h above the knee, so a flow's
-            # delay price has next to no gain there and drifts (README, "Cross-layer")
+            # found in seconds, from starts 2.5-10x away: settled (within ±5 % of where it
+            # ends, and staying) by 30 s (issue 13; measured over 180 s, seed 1: max-weight
+            # 5.6-9.0 s, DCF 4.0-20.6 s; seeds 2 and 3 on DCF: 14 of 15 runs, one at 90.8 s)
             t, T = np.array(lp.history.column("t")), np.array(lp.history.column("T"))
             late = T[t >= 10] / final(lp) - 1
             after = T[t >= 30] / final(lp) - 1
             print(f"{mac} {name} {lp.name}: settled at {settle_time(t, T)} s, from 30 s within "
                   f"{after.min():+.1%} … {after.max():+.1%}")
             assert abs(np.median(late)) < 0.05, (name, lp.name)
-            if mac == "maxweight":
-                assert (settle_time(t, T) or math.inf) <= 30, (name, lp.name, settle_time(t, T))
-            else:
-                assert np.max(np.abs(after)) < 0.15, (name, lp.name, after.min(), after.max())
+            assert (settle_time(t, T) or math.inf) <= 30, (name, lp.name, settle_time(t, T))
 
 
 def test_the_grid_from_a_cold_start_gives_the_middle_loop_the_largest_delay_requirement_and_period():
@@ -139,9 +133,9 @@ def test_the_grid_from_a_cold_start_gives_the_middle_loop_the_largest_delay_requ
         mean_delay = sum(f.delays.sum for f in flows) / sum(f.delivered for f in flows)
         assert mean_delay < 2 * final(lp), (lp.name, mean_delay)
     # the edge loops lose at most 2 %; the middle one, with hidden terminals on both sides,
-    # 5 % (measured 0.7 / 3.2 / 0.6 %; with the wave blocks on 0.8 / 4.2 / 0.8 %). Issue 13
-    # asks for 2 % on every loop: not met — the network alone loses 1-1.6 % of loop 2's
-    # packets at T = 70-100 ms with the loops' instants aligned
+    # 5 % (measured with the wave blocks on 0.7 / 3.3 / 0.9 %). Issue 13 asks for 2 % on
+    # every loop: not met — at fixed rates the network alone loses 1.39 % of loop 2's packets
+    # at T = 0.1 s and 1.67 % at 0.4 s with the loops' instants aligned (README)
     assert loss(cl.loops[0]) < 0.02 and loss(cl.loops[2]) < 0.02 and loss(cl.loops[1]) < 0.05, [loss(lp) for lp in cl.loops]
 
 

@@ -114,7 +114,7 @@ def test_the_single_hop_rides_out_a_loss_burst_and_returns():
     """Issue 17: 50 % loss on every link for 20 s (max-weight, adaptive): T_h lengthens during
     the burst — each extra attempt is airtime the channel took, so each link counts less
     capacity (c_l · 1/attempts) — and is back within ±5 % of its value before, and staying,
-    within 30 s after it (measured over 180 s: 8.21 → 30.5 ms mean, back 5.4 s after)."""
+    within 30 s after it (measured over 180 s: 8.21 → 23.3 ms mean, back 5.6 s after)."""
     import contextlib
 
     import numpy as np

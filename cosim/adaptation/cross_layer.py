@@ -11,11 +11,10 @@ headers of the packets it handles — no entity reads another's state:
   stamped into the headers (λ_l = Σ_{f∈F(l)} μ_f); its margin σ_l = φ'^{-1}(−ν_l/λ_l)
   (eq. 33, φ profiled online by default); its congestion price ν_l ← ν_l·r_l^β
   (:class:`RelativeStep`: the dual gradient of eq. 27 taken in log ν, relative to the
-  capacity the constraint counts) on its constraint's ratio r_l: sharing a channel whose
-  transmitters all sense each other (and always on max-weight), the neighbourhood's time
-  share r_l = Σ_{k∈N[l]} y_k/c_k + σ_l/c_l, c_k the model's capacity of link k on the
-  network as it is (:meth:`CrossLayerFederate._price_link`); otherwise its own
-  r_l = (y_l + σ_l)/ĉ_l. What it stamps into a frame's header *as the frame
+  capacity the constraint counts) on its constraint's ratio r_l: sharing a channel
+  (``neighbour_prices``), the neighbourhood's time share r_l = Σ_{k∈N[l]} y_k/c_k +
+  σ_l/c_l, c_k the model's capacity of link k on the network as it is
+  (:meth:`CrossLayerFederate._price_link`); otherwise its own r_l = (y_l + σ_l)/ĉ_l. What it stamps into a frame's header *as the frame
   goes through* (not at enqueue) is ν_l·r_l^{1/2}, a proportional term beside the integral
   (PI AQM) — and, sharing a channel (``adaptation.neighbour_prices``), the sum of those of
   its conflict neighbourhood N[l]: every link keeps the price of the channel around it and
@@ -163,7 +162,6 @@ class LinkState:
     phi: object = None  # the link delay model φ_l(σ)
     c_model: float = 0.0  # the model's capacity of this link at the start
     c: float = 0.0  # ... and on the network as it is now (network.events): what its time share counts
-    one_domain: bool = True  # its neighbourhood's transmitters all sense each other: c is what they carry
     attempts_ref: float = 1.0  # DATA attempts per packet c counts (network_model.link_attempts) ...
     attempts: float = 1.0  # ... and those it took, over the window
     nu: float = 0.0
@@ -250,7 +248,6 @@ class CrossLayerFederate:
             nb = model.conflict
             index = {(s.link.src, s.link.dst): i for i, s in enumerate(self.links)}
             self._neighbours = [[index[n] for n in nb.neighbors((s.link.src, s.link.dst)) if n in index] for s in self.links]
-            self._domains(self.net.topology)
             self._stamp_neighbour_prices()
         # NOTES: without a floor on σ the iteration diverges (μ = 0 at the start → σ → 0)
         self.sigma_min = self.bits / (10 * max(lp.D for lp in loops))
@@ -354,7 +351,6 @@ class CrossLayerFederate:
         self._neighbours = [[] for _ in self.links]
         for key, i in index.items():
             self._neighbours[i] = sorted(index[n] for n in g.neighbors(key) if n in index)
-        self._domains(topology)
         if keys:
             rate = self._data_rate()
             spec = self._spec if rate is None else self._spec.model_copy(update={"capacity": rate})
@@ -394,7 +390,7 @@ class CrossLayerFederate:
     # ---------------------------------------------------------------- the entities
 
     def _time_shared(self, s: LinkState) -> bool:
-        return self._neighbours is not None and s.one_domain
+        return self._neighbours is not None
 
     @staticmethod
     def _carried(s: LinkState) -> float:
@@ -442,15 +438,20 @@ class CrossLayerFederate:
         """ν_l's step on its constraint's demand/supply ratio, relative to its own size
         (:class:`RelativeStep`: from any start the price moves by a factor per update).
 
-        Sharing a channel (neighbour prices on) whose neighbourhood is one collision domain
-        (:meth:`_domains`), the constraint is the time share of l's conflict neighbourhood
-        N[l], Σ_{k∈N[l]} y_k/c_k + σ_l/c_l ≤ 1 (Λ's clique constraint, with the
-        neighbourhood for the clique: Xue, Li & Nahrstedt 2006), c_k the model's capacity of
-        link k on the network as it is (``adaptation.capacity``; calibrated: what the MAC
-        carries saturated), less what the channel takes (:meth:`_carried`). The load is
-        smooth in the rates — the per-link ĉ_l under contention is not: it counts the
-        waiting for the neighbours, swings with who wins the channel, and rings about a
-        MAC's knee. Otherwise it is the link's own, (y_l + σ_l)/ĉ_l.
+        Sharing a channel (neighbour prices on), the constraint is the time share of l's
+        conflict neighbourhood N[l], Σ_{k∈N[l]} y_k/c_k + σ_l/c_l ≤ 1 (Λ's clique constraint,
+        with the neighbourhood for the clique: Xue, Li & Nahrstedt 2006), c_k the model's
+        capacity of link k on the network as it is (``adaptation.capacity``; calibrated: what
+        the MAC carries saturated), less what the channel takes (:meth:`_carried`). The load
+        is smooth in the rates — the per-link ĉ_l under contention is not: it counts the
+        waiting for the neighbours, swings with who wins the channel, and rings about a MAC's
+        knee; where N[l] is not a clique the constraint is conservative (it implies every
+        clique's). Measured: the multi-hop grid settles in 28-37 s on max-weight (9.3-11.5 ms
+        never settling on the links' own constraints); on DCF, where hidden terminals make
+        N[l] no clique and Bianchi's c_l optimistic for it, the grid's middle loop loses
+        1.4-1.9 % cold from 50 ms (seeds 1-3) against 3.3 % on its own (y_l + σ_l)/ĉ_l, which at
+        low load reads an idle channel and let the rates run into the hidden terminals. Not
+        sharing a channel: the link's own (y_l + σ_l)/ĉ_l.
         """
         s = self.links[i]
         cap = self._capacity(s)
@@ -553,22 +554,6 @@ class CrossLayerFederate:
         elif lp.D > T:
             lp.D -= max(step, TABLE_ONE_GAP * (lp.D - T))
             lp.m += 1
-
-    def _domains(self, topology) -> None:
-        """Which links keep the time-share constraint of their neighbourhood: on max-weight
-        all (its slot is exact per link; where N[l] is not a clique the constraint is
-        conservative — it implies every clique's — and the prices settle, measured: the
-        multi-hop grid in 28-37 s at T = 13.9 / 19.6 / 13.9 ms, against 9.3-11.5 ms never
-        settling with the links' own constraints); on DCF those whose neighbourhood's
-        transmitters all sense each other, where c_l, Bianchi's saturation throughput of
-        those contenders, is what they carry — elsewhere hidden terminals collide more than
-        c_l counts, and the link keeps its own measured constraint."""
-        if self._spec.mac != "dcf":
-            return
-        pos, cs = topology.positions, topology.cs_range
-        for s, nb in zip(self.links, self._neighbours):
-            senders = sorted({s.link.src, *(self.links[j].link.src for j in nb)})
-            s.one_domain = all(math.dist(pos[a], pos[b]) <= cs + 1e-9 for i, a in enumerate(senders) for b in senders[i + 1:])
 
     def _restart_table_one(self, loops=None) -> None:
         for lp in self.loops if loops is None else loops:

@@ -428,16 +428,18 @@ class Adaptation(Strict):
     flow by their own size (:class:`cosim.adaptation.price_steps.RelativeStep`: a price moves by at most
     e^±beta, e^±gamma per update); links measure over the last ``window`` s. The delay
     requirements take one step of Table I (initial step ``adjustment`` s, halved at each
-    decrease; tolerance ``epsilon`` s; D_h kept once the step is below ε/2) once a loop's
+    decrease, at least ε/2; tolerance ``epsilon`` s; D_h kept once 0 ≤ T_h − D_h ≤ ε, while
+    T_h stays near it) once a loop's
     inner loop has settled: at least ``outer_period`` s after the last step, its mean T_h
     over the last ``settle_window`` s within ±``settle_band`` of the window before.
     ``delay_model``: the link delay φ(σ) the margins use — ``profiled`` (fitted online from
     measured delays and margins, as the paper does) or ``analytic`` (L/σ, the model's).
     ``neighbour_prices``: each hop stamps into the headers the sum of the prices of its
     conflict neighbourhood (clique prices: every link keeps the price of the channel around
-    it; the flows that jam a link, hidden terminals included, pay for it) instead of its own
-    price (``off``); ``auto`` = ``on`` (both MACs share a channel; max-weight still
-    schedules on each link's own ν_l). ``delay_statistic``: the end-to-end
+    it; the flows that jam a link, hidden terminals included, pay for it) and prices its
+    neighbourhood's time share, instead of its own price and its own measured capacity
+    (``off``); ``auto`` = ``on`` (both MACs share a channel; max-weight still schedules on
+    each link's own ν_l). ``delay_statistic``: the end-to-end
     delay d_f each destination measures and echoes for μ_f — a quantile (default 0.95: the
     paper's "delay should not exceed one sampling time" for 95 % of the packets) or ``mean``
     (eq. 21 literally; at DCF's knee half the samples then miss their instant).

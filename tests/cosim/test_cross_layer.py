@@ -132,11 +132,12 @@ def test_the_grid_from_a_cold_start_gives_the_middle_loop_the_largest_delay_requ
         flows = (lp.sensor, lp.control)
         mean_delay = sum(f.delays.sum for f in flows) / sum(f.delivered for f in flows)
         assert mean_delay < 2 * final(lp), (lp.name, mean_delay)
-    # the edge loops lose at most 2 %; the middle one, with hidden terminals on both sides,
-    # 5 % (measured with the wave blocks on 0.7 / 3.3 / 0.9 %). Issue 13 asks for 2 % on
-    # every loop: not met — at fixed rates the network alone loses 1.39 % of loop 2's packets
-    # at T = 0.1 s and 1.67 % at 0.4 s with the loops' instants aligned (README)
-    assert loss(cl.loops[0]) < 0.02 and loss(cl.loops[2]) < 0.02 and loss(cl.loops[1]) < 0.05, [loss(lp) for lp in cl.loops]
+    # every loop loses at most 2 % over the run (issue 13; measured here 0.46 / 1.92 / 0.34 %,
+    # with the wave blocks on 0.31 / 1.46 / 0.33 %, seeds 2-3: middle loop 1.92 / 1.38 %) —
+    # close to the floor: the network alone loses
+    # 1.39 % of loop 2's packets at fixed T = 0.1 s and 1.67 % at 0.4 s (aligned instants,
+    # hidden terminals on both sides of the middle row: README)
+    assert all(loss(lp) <= 0.02 for lp in cl.loops), [loss(lp) for lp in cl.loops]
 
 
 def test_the_summary_states_which_capacities_the_run_started_from_and_their_optimum():

@@ -4,8 +4,9 @@ Each slot activates a maximum-weight independent set of the conflict graph: the 
 may transmit together without interfering (protocol model, :mod:`network.conflict`). The
 weight of a link with a packet to send is its backlog (packets queued, the classic
 Tassiulas–Ephremides max-weight rule, throughput-optimal over the capacity region Λ) or
-its congestion price ν_l (``weights: price``; ``link.nu``, set by the cross-layer algorithm), which
-makes the schedule the maximiser ĉ* = argmax_{ĉ∈Λ} Σ ν_l ĉ_l of eq. 31.
+its congestion price (``weights: price``; ``link.nu``, set by the cross-layer algorithm: the
+sum of the ν_k of its conflict neighbourhood, the clique price), which makes the schedule the
+maximiser ĉ* = argmax_{ĉ∈Λ} Σ ν_l ĉ_l of eq. 31.
 
 Slots are synchronised across the network while any link is backlogged; an idle network
 starts a slot at the first arrival (so one link alone is an M/D/1 server). A slot lasts

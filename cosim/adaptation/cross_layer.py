@@ -20,7 +20,7 @@ headers of the packets it handles — no entity reads another's state:
   its conflict neighbourhood N[l]: every link keeps the price of the channel around it and
   a hop pays for every neighbourhood it belongs to (clique prices, Xue, Li & Nahrstedt
   2006), so the flows that jam a link (hidden terminals) pay for it. The max-weight MAC
-  schedules on ν_l itself (eq. 31).
+  schedules on the same neighbourhood sum of the ν_k (eq. 31 with clique prices).
 - **flow f, at its destination**: its delay statistic d_f over the last ``window`` s (the
   95th percentile by default, ``adaptation.delay_statistic``), a lost packet — a gap in the
   sequence numbers — counting as a delay beyond any bound; stamped with the time it was
@@ -299,9 +299,14 @@ class CrossLayerFederate:
         # neighbourhood it belongs to, Σ_{k∈N[l]} ν_k — the clique prices of wireless NUM
         # (Xue, Li & Nahrstedt 2006): the flows that jam a congested link (hidden
         # terminals) pay for it too, and a link in more collision domains pays for each
-        nu = [s.stamp for s in self.links]
+        stamps, nu = [s.stamp for s in self.links], [s.nu for s in self.links]
         for s, nb in zip(self.links, self._neighbours):
-            s.link.price = s.stamp + sum(nu[j] for j in nb)
+            s.link.price = s.stamp + sum(stamps[j] for j in nb)
+            # max-weight schedules on the price of the channel around the link too (eq. 31
+            # with clique prices): a link's own ν_l is an arbitrary share of it — a single hop's
+            # six links price one constraint — and scheduling on that share starved whichever
+            # link held the least (loop 1 through a loss burst: error 0.138 against 0.063)
+            s.link.nu = s.nu + sum(nu[j] for j in nb)
 
     # ---------------------------------------------------------------- federate protocol
 

@@ -23,7 +23,8 @@ class RelativeStep:
     travels fast from any start and sits still once there. Within ``near`` of the answer
     (|log ratio| ≤ near) the gain does not grow but decays ×``decay``: a noisy measurement
     about the answer keeps one sign for long stretches (a delay quantile that barely depends
-    on the rate, interrupted by spikes) and would otherwise read as travel.
+    on the rate, interrupted by spikes) and would otherwise read as travel; a ratio of exactly
+    1 counts as e^−near (met).
     """
 
     __slots__ = ("step", "gain", "sign", "high", "up", "near")
@@ -37,6 +38,11 @@ class RelativeStep:
 
     def __call__(self, price: float, ratio: float, unit: float) -> float:
         g = min(math.log(min(max(ratio, 1.0 / math.e), math.e)) if ratio > 0 else -1.0, self.up)
+        if abs(g) < 1e-9:
+            # at the answer up to rounding (max-weight's slots: a delay of exactly D_h): a
+            # constraint met with equality holds, and a price with a near band relaxes at its
+            # edge — held there, it would stay wherever it was, with nothing to restore it
+            g = -self.near
         sign = (g > 0) - (g < 0)
         if sign * self.sign < 0:
             self.gain = max(self.low * self.step, self.gain * self.shrink)

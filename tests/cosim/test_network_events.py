@@ -114,7 +114,7 @@ def test_the_single_hop_rides_out_a_loss_burst_and_returns():
     """Issue 17: 50 % loss on every link for 20 s (max-weight, adaptive): T_h lengthens during
     the burst — each extra attempt is airtime the channel took, so each link counts less
     capacity (c_l · 1/attempts) — and is back within ±5 % of its value before, and staying,
-    within 30 s after it (measured over 180 s: 8.21 → 23.3 ms mean, back 5.6 s after)."""
+    within 30 s after it (measured over 180 s: 8.21 → 38.9 ms mean, back 10.0 s after)."""
     import contextlib
 
     import numpy as np
@@ -136,3 +136,22 @@ def test_the_single_hop_rides_out_a_loss_burst_and_returns():
         print(f"{lp.name}: T {1e3 * before:.2f} ms before, {1e3 * during:.1f} during, back {back:.1f} s after")
         # each packet takes two attempts on average, so the channel carries half: T_h at least doubles
         assert during > 2.0 * before and back <= 30, (lp.name, before, during, back)
+
+
+def test_through_a_loss_burst_every_adaptive_loop_tracks_better_than_at_a_fixed_rate(tmp_path):
+    """Issue 17: the same burst (50 % on every link, 30-50 s), the loops adaptive and at the
+    fixed T = 12.5 ms of the paper's optimum: every loop's mean |r − y| over the burst is
+    lower adaptive (measured 0.071 / 0.107 / 0.109 against 0.081 / 0.172 / 0.309 over 180 s
+    with the burst at 80-100 s; here over 60 s with the burst at 30-50 s)."""
+    burst = ["duration=60", "trace.level=off", "network.events=[{at: 30, until: 50, loss: {model: bernoulli, p: 0.5}}]"]
+    fixed = [f"loops.{i}.sampling.{k}={v}" for i in range(3)
+             for k, v in (("policy", "fixed"), ("period", 0.0125), ("delay_requirement", 0.0125))]
+    errors = {}
+    for name, options in (("adaptive", burst), ("fixed", burst + fixed)):
+        args = ["run", str(ROOT / "experiments" / "single_hop.yaml"), "-q", "--out", str(tmp_path / name)]
+        assert main(args + [a for o in options for a in ("--set", o)]) == 0
+        report = json.loads((tmp_path / name / "report.json").read_text())
+        (event,) = [e for e in report["events"] if e["kind"] == "loss"]
+        errors[name] = {k: v["mean_error"] for k, v in event["loops"].items()}
+    print(errors)
+    assert all(errors["adaptive"][k] < errors["fixed"][k] for k in errors["fixed"]), errors

@@ -14,8 +14,9 @@ headers of the packets it handles — no entity reads another's state:
   capacity the constraint counts) on its constraint's ratio r_l: sharing a channel
   (``neighbour_prices``), the neighbourhood's time share r_l = Σ_{k∈N[l]} y_k/c_k +
   σ_l/c_l, c_k the model's capacity of link k on the network as it is
-  (:meth:`CrossLayerFederate._price_link`); otherwise its own r_l = (y_l + σ_l)/ĉ_l. What it stamps into a frame's header *as the frame
-  goes through* (not at enqueue) is ν_l·r_l^{1/2}, a proportional term beside the integral
+  (:meth:`CrossLayerFederate._price_link`); otherwise its own r_l = (y_l + σ_l)/ĉ_l. What
+  it stamps into a frame's header *as the frame goes through* (not at enqueue) is
+  ν_l·r_l^{1/2}, a proportional term beside the integral
   (PI AQM) — and, sharing a channel (``adaptation.neighbour_prices``), the sum of those of
   its conflict neighbourhood N[l]: every link keeps the price of the channel around it and
   a hop pays for every neighbourhood it belongs to (clique prices, Xue, Li & Nahrstedt
@@ -27,7 +28,8 @@ headers of the packets it handles — no entity reads another's state:
   measured and echoed in the reverse flow's headers.
 - **flow f, at its source**: each echoed measurement once (by its time stamp):
   μ_f ← μ_f·(d_f/D_f)^γ, the same relative step (its gain growing up to 8× while the
-  violation keeps its sign and d_f/D_f is not near 1; upwards at most (e^{1/4})^γ: past a knee d_f jumps to seconds);
+  violation keeps its sign and d_f/D_f is not near 1; upwards at most (e^{1/4})^γ: past a
+  knee d_f jumps to seconds);
   μ_f at most the price at which eq. 33 would give its own link all of its capacity as
   margin (anti-windup); μ_f and D_f go into the header of its packets.
 - **loop h, at its controller**: κ_h = the sensor path price read from the last sensor
@@ -305,7 +307,7 @@ class CrossLayerFederate:
             # max-weight schedules on the price of the channel around the link too (eq. 31
             # with clique prices): a link's own ν_l is an arbitrary share of it — a single hop's
             # six links price one constraint — and scheduling on that share starved whichever
-            # link held the least (loop 1 through a loss burst: error 0.138 against 0.063)
+            # link held the least (loop 1 through a loss burst: error 0.136 against 0.071)
             s.link.nu = s.nu + sum(nu[j] for j in nb)
 
     # ---------------------------------------------------------------- federate protocol
@@ -536,10 +538,10 @@ class CrossLayerFederate:
         at least half the gap D_h − T_h (from a start far above the answer, D_h 18 → 13 ms
         took 40 s at the halved steps). An increase relaxes the requirement and stays at the
         halved step: raised by half the gap at once (30 ms on the grid over ns-3) μ_f
-        collapses, and the rates overshoot the knee into queue-full losses. Once 0 ≤ T_h − D_h ≤ ε (optimal) D_h is kept
-        while T_h stays within ``FOUND_BAND`` of it: the paper's a_h/m, or any step taken on a
-        measured T_h whose noise is wider than ε, dithers D_h about the answer for minutes and
-        each step kicks T_h. The search starts again where T_h moves away, from the full step
+        collapses, and the rates overshoot the knee into queue-full losses. Once
+        0 ≤ T_h − D_h ≤ ε (optimal) D_h is kept while T_h stays within ``FOUND_BAND`` of it:
+        the paper's a_h/m, or any step taken on a measured T_h whose noise is wider than ε,
+        dithers D_h about the answer for minutes and each step kicks T_h. The search starts again where T_h moves away, from the full step
         where it moved more than a quarter or the network changed (:meth:`_restart_table_one`)."""
         eps = self.params.epsilon
         T = float(np.mean([x for s, x in lp.recent if s > t - self.params.settle_window + 1e-9]))

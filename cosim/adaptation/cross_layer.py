@@ -380,9 +380,11 @@ class CrossLayerFederate:
             self._restart_table_one()
         for state in self.links:
             self._measure_link(state, t)
+        # each link's share of channel time, y_k / c_k, once per update (every neighbourhood sums them)
+        shares = [s.y / self._carried(s) for s in self.links] if self._neighbours is not None else None
         for i, state in enumerate(self.links):
             if state.window:  # (a link just brought into a route has measured nothing yet)
-                self._price_link(i, t)
+                self._price_link(i, t, shares)
         if self._neighbours is not None:
             self._stamp_neighbour_prices()
         for loop in self.loops:
@@ -396,9 +398,6 @@ class CrossLayerFederate:
 
     # ---------------------------------------------------------------- the entities
 
-    def _time_shared(self, s: LinkState) -> bool:
-        return self._neighbours is not None
-
     @staticmethod
     def _carried(s: LinkState) -> float:
         """c_l less what its channel takes: scaled by the attempts per packet c_l counts over
@@ -408,8 +407,8 @@ class CrossLayerFederate:
 
     def _capacity(self, s: LinkState) -> float:
         """What link l's load and margin are measured against: its neighbourhood's c_l when
-        it keeps the time-share constraint, its own ĉ_l otherwise."""
-        return s.c if self._time_shared(s) else s.c_hat
+        it keeps the time-share constraint (sharing a channel), its own ĉ_l otherwise."""
+        return s.c if self._neighbours is not None else s.c_hat
 
     def _measure_link(self, s: LinkState, t: float) -> None:
         """A link's estimators over the last ``window`` s.
@@ -441,7 +440,7 @@ class CrossLayerFederate:
         # λ_l = Σ_{f∈F(l)} μ_f from the delay prices in the headers (eq. 33)
         s.lam = sum(link.mu_seen.values())
 
-    def _price_link(self, i: int, t: float) -> None:
+    def _price_link(self, i: int, t: float, shares: list[float] | None) -> None:
         """ν_l's step on its constraint's demand/supply ratio, relative to its own size
         (:class:`RelativeStep`: from any start the price moves by a factor per update).
 
@@ -462,8 +461,8 @@ class CrossLayerFederate:
         """
         s = self.links[i]
         cap = self._capacity(s)
-        if self._time_shared(s):
-            load = s.y / self._carried(s) + sum(self.links[j].y / self._carried(self.links[j]) for j in self._neighbours[i])
+        if shares is not None:
+            load = shares[i] + sum(shares[j] for j in self._neighbours[i])
         else:
             load = s.y / s.c_hat
         s.sigma = margin_from_prices(s.phi, s.nu, s.lam, self.sigma_min, cap)

@@ -23,7 +23,11 @@ Carrier sense and deferral
     addressed to the node — DATA: SIFS + ACK, RTS: SIFS + CTS + SIFS + DATA + SIFS + ACK,
     CTS: SIFS + DATA + SIFS + ACK; §10.3.2.4). A node that sensed a frame it could not
     decode defers EIFS = SIFS + ACK + DIFS from the end of that frame instead of DIFS, until
-    it next decodes a frame correctly (§10.3.2.3.7). A node that *sent* a frame and got no
+    it next decodes a frame correctly (§10.3.2.3.7) — with ``capture``, only a frame whose
+    preamble it detected (the PHY indicated a reception that then failed): frames that
+    overlap from their first 4 µs, a frame that arrives while another is on the air or while
+    the node transmits, and a frame from beyond the transmission range are energy to it, and
+    DIFS follows them (ns-3's PHY; the standard's PHY-RXSTART). A node that *sent* a frame and got no
     ACK (or CTS) also defers EIFS from the end of its frame — the same instant as the nodes
     that saw the collision, so colliders and bystanders resume together (Bianchi's
     T_c = DATA + δ + EIFS). ACK and CTS go SIFS after the frame they answer, without
@@ -143,7 +147,9 @@ class Station:
         self.busy_until = 0.0                # medium busy here until (sensed frames, own frames, NAV)
         self.nav = 0.0
         self.eifs_until = 0.0                # defer at least until (EIFS after a frame not decoded)
-        self.rx: list[list] = []             # frames sensed here, not yet ended: [sender, decodable so far, start, end]
+        # frames sensed here, not yet ended: [sender, decodable so far, start, end, a failure of it
+        # means EIFS here (with capture: only if its preamble was detected)]
+        self.rx: list[list] = []
         self.tx_start = self.tx_end = -1.0   # own latest frame
         self.unsensed_until = -1.0           # a frame arrived idle at a; until a + cca_time it looks idle here
         self.busy_before = 0.0               # busy_until before that frame
@@ -171,7 +177,8 @@ class DCF:
     sensed still transmits), ``capture`` (False: any overlap destroys both frames, ns-2's
     equal-power case; True: a receiver that had detected a decodable frame's preamble —
     :data:`network.phy80211.PREAMBLE_DETECTION` after it began arriving — keeps it and loses
-    the later frames, as ns-3's DSSS reception does at equal power), ``trace`` (False; True keeps every frame in :attr:`frames`: (start, end, kind, src, dst,
+    the later frames, as ns-3's DSSS reception does at equal power, and defers EIFS only
+    after a frame whose preamble it detected), ``trace`` (False; True keeps every frame in :attr:`frames`: (start, end, kind, src, dst,
     decoded by dst, NAV duration)).
 
     Counters: :attr:`successes` (ACKed DATA), :attr:`collisions` (failed DATA/RTS attempts
@@ -499,6 +506,8 @@ class DCF:
         for e in s.rx:                    # a half-duplex radio loses what it receives while it sends
             if e[3] > start and e[2] < end:
                 e[1] = False
+                if self.capture:
+                    e[4] = False          # (ns-3: a reception cut by a transmission ends as no error)
         if s.counting and s.expiry > start + EPS:
             self._pause(s, start)
         cca, capture = self.cca_time, self.capture
@@ -514,14 +523,28 @@ class DCF:
                 self._pause(j, a_sensed)
             b = end + d
             ok = decodable and not (j.tx_end > a and j.tx_start < b)
+            # with capture, j detects the preamble only of a decodable frame that reaches it alone
+            # and not while it transmits: of two overlapping frames the later one never, the
+            # earlier one unless the later arrives within PREAMBLE_DETECTION of it
+            detected = not capture or (decodable and not (j.tx_end > a and j.tx_start <= a))
             rx = j.rx
             for e in rx:                  # any overlap at j destroys both frames there (no capture)
                 if e[3] > a and e[2] < b:
+                    if capture:
+                        first, later = (e, None) if e[2] <= a else (None, e)
+                        if later is not None:
+                            later[4] = False
+                            if later[2] < a + PREAMBLE_DETECTION:
+                                detected = False
+                        else:
+                            detected = False
+                            if a < first[2] + PREAMBLE_DETECTION:
+                                first[4] = False
                     if capture and e[1] and e[2] + PREAMBLE_DETECTION <= a:
                         ok = False        # ... or, with capture, j keeps a frame it had locked on
                     else:
                         e[1] = ok = False
-            rx.append([s, ok, a, b])
+            rx.append([s, ok, a, b, detected])
             if b > j.busy_until:
                 j.busy_until = b
         self.airtime += air
@@ -585,7 +608,7 @@ class DCF:
                             j.busy_until = t
                             if j.counting:      # resumed early (sub-µs corner): restart after the NAV
                                 self._pause(j, self.sim.now)
-            else:
+            elif e[4]:                    # a frame j detected but could not decode: EIFS
                 t = end + d + self.eifs
                 if t > j.eifs_until:
                     j.eifs_until = t

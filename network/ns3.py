@@ -1,8 +1,8 @@
 """The same wireless network on ns-3 (PyPI ``ns3``, Python bindings through cppyy).
 
 :class:`Ns3Network` builds, from the parameters the Python network takes, an IEEE 802.11b
-ad hoc network: non-QoS DCF, a constant-rate manager at the data rate (control frames at
-the basic rate), the range propagation model at the transmission (= interference) range
+ad hoc network: non-QoS DCF, a constant-rate manager at the data rate (RTS, CTS and ACK
+frames at the basic rate: the BSSBasicRateSet holds that rate alone), the range propagation model at the transmission (= interference) range
 (with a carrier-sense range beyond it, :class:`TwoRangeLoss` in the glue), the Python
 network's loss models per hop (``LinkLoss``), static host routes along the given paths, UDP datagrams whose MAC frames carry the payload
 size (the datagram is ``HEADERS`` = 36 bytes shorter: LLC/SNAP, IPv4, UDP), the neighbour
@@ -62,6 +62,9 @@ using namespace ns3;
 struct EventsOf { typedef Ptr<Scheduler> DefaultSimulatorImpl::*type; friend type Member(EventsOf); };
 template <typename Tag, typename Tag::type M> struct Expose { friend typename Tag::type Member(Tag) { return M; } };
 template struct Expose<EventsOf, &DefaultSimulatorImpl::m_events>;
+// the BSSBasicRateSet, which only grows through the manager's API (see Net::Build)
+struct BasicRatesOf { typedef WifiModeList WifiRemoteStationManager::*type; friend type Member(BasicRatesOf); };
+template struct Expose<BasicRatesOf, &WifiRemoteStationManager::m_bssBasicRateSet>;
 
 inline double NextEventTime() {  // [s]; +inf when nothing is scheduled
   Ptr<DefaultSimulatorImpl> impl = DynamicCast<DefaultSimulatorImpl>(Simulator::GetImplementation());
@@ -224,6 +227,21 @@ class Net {
       // with no queue disc, a packet that finds the device queue stopped is dropped here (flow control)
       Connect(nodes.Get(i)->GetObject<TrafficControlLayer>(), "TcDrop", MakeCallback(&Net::TcDropped, this).Bind(i));
       Connect(nodes.Get(i)->GetObject<Ipv4L3Protocol>(), "Drop", MakeCallback(&Net::IpDropped, this).Bind(i));
+    }
+    // ACKs and CTSs at the basic rate, as the Python network (and ns-2) send them: ns-3 answers
+    // at the highest rate of the BSSBasicRateSet not above the DATA's, and an ad hoc MAC makes
+    // every mode basic when it first meets a peer (2 Mbit/s ACKs, 56 µs shorter). Meet every
+    // peer now, then leave the basic rate alone in the set.
+    for (uint32_t i = 0; i < devices.GetN(); ++i) {
+      Ptr<WifiRemoteStationManager> m = DynamicCast<WifiNetDevice>(devices.Get(i))->GetRemoteStationManager();
+      for (uint32_t j = 0; j < devices.GetN(); ++j) {
+        if (j == i) continue;
+        Mac48Address peer = Mac48Address::ConvertFrom(devices.Get(j)->GetAddress());
+        m->AddAllSupportedModes(peer);
+        m->RecordDisassociated(peer);  // no longer brand new: AdhocWifiMac adds nothing more
+      }
+      (PeekPointer(m)->*Member(BasicRatesOf())).clear();
+      m->AddBasicMode(WifiMode(basic));
     }
     NeighborCacheHelper neighbours;
     neighbours.PopulateNeighborCache();

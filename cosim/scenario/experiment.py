@@ -274,7 +274,9 @@ class DCFOptions(Strict):
     it of each other collide, as on ns-3). ``capture``: false — frames that overlap at a
     receiver are both lost (the protocol model; ns-2's 10 dB capture threshold at equal
     power); true — the receiver keeps the frame it began receiving first (ns-3's DSSS
-    reception decodes it through an equal-power interferer).
+    reception decodes it through an equal-power interferer), and EIFS follows only a frame
+    whose preamble a node detected (not frames that collide from their start, nor those
+    from beyond the transmission range: energy only, as on ns-3).
     """
 
     cw_min: Annotated[int, Field(ge=1, le=1023)] = 31

@@ -29,13 +29,16 @@ PERIODS = [0.02, 0.015]  # below the knee (T ≈ 12.5 ms) on both
 HAVE_NS3 = importlib.util.find_spec("ns") is not None and importlib.util.find_spec("cppyy") is not None
 needs_ns3 = pytest.mark.skipif(not HAVE_NS3, reason="ns-3 is not installed (pip install -e '.[ns3]')")
 
-STUDY = ["network", str(EXPERIMENT), "--set", "network.mac=dcf", "--duration", "20", "--json"]
+# the Python DCF with ns-3's PHY: the clear-channel assessment time and preamble detection
+PHY = ["network.dcf.cca_time=15e-6", "network.dcf.capture=true"]
+STUDY = ["network", str(EXPERIMENT), "--set", "network.mac=dcf", "--duration", "20", "--json"] + [
+    a for o in PHY for a in ("--set", o)]
 
-FIXED = ["network.mac=dcf", "duration=8", "reference.period=2", "trace.level=packets"] + [
+FIXED = ["network.mac=dcf", "duration=8", "reference.period=2", "trace.level=packets"] + PHY + [
     f"loops.{i}.sampling.{k}={v}" for i in range(3) for k, v in (("policy", "fixed"), ("delay_requirement", 0.01))]
 # adaptive from a start that does not hold the answer: T = 40 ms and cold prices; D fixed at
 # 20 ms (feasible on both: Table I's D search is the 180 s run of the README)
-ADAPTIVE = ["network.mac=dcf", "duration=20", "adaptation.start=cold"] + [
+ADAPTIVE = ["network.mac=dcf", "duration=20", "adaptation.start=cold"] + PHY + [
     f"loops.{i}.sampling.{k}={v}" for i in range(3) for k, v in (("period", 0.04), ("delay_requirement", 0.02))]
 
 
@@ -46,7 +49,7 @@ EVENTS = ["duration=30", "network.events=[{at: 8, down: n6}, {at: 16, up: n6}, {
 
 
 # the single hop at T = 20 ms through 90 % loss on every link, a rate step and a burst on one link
-BURSTS = ["duration=20", "network.mac=dcf"] + [f"loops.{i}.sampling.{k}={v}" for i in range(3) for k, v in (
+BURSTS = ["duration=20", "network.mac=dcf"] + PHY + [f"loops.{i}.sampling.{k}={v}" for i in range(3) for k, v in (
     ("policy", "fixed"), ("period", 0.02), ("delay_requirement", 0.02))] + [
     "network.events=[{at: 5, until: 10, loss: {model: bernoulli, p: 0.9}}, {at: 12, until: 15, capacity: 1e6}, "
     "{at: 16, until: 18, loss: {model: bernoulli, p: 0.9}, link: n1-n4}]"]
@@ -157,6 +160,8 @@ def report(ns3_jobs, name: str) -> dict:
 
 @needs_ns3
 def test_below_the_knee_both_deliver_everything_with_delays_within_a_quarter(rows):
+    """Below the knee, the Python DCF with ns-3's PHY options and ns-3 itself deliver every
+    packet; mean delays within 25 % (the issue's bound; 60 s runs: within 9 %, README)."""
     python, ns3 = rows
     for a, b in zip(python, ns3):
         assert a["loss"] == b["loss"] == 0.0
@@ -167,15 +172,16 @@ def test_below_the_knee_both_deliver_everything_with_delays_within_a_quarter(row
 
 @needs_ns3
 def test_the_frames_are_the_same_size_on_both(rows):
-    """Airtime per delivered packet: DATA (PLCP 192 µs + 288 bytes at 2 Mbit/s) + ACK (304 µs)
-    = 1.648 ms and the collisions' share. The datagram is 36 bytes short of the payload (LLC,
-    IP, UDP headers), so the frames match; ns-3's is 7–9 % higher here, from stations that
-    start within one clear-channel assessment of each other and collide (issue 16, point 5)."""
+    """Airtime per delivered packet: DATA (PLCP 192 µs + 288 bytes at 2 Mbit/s) + ACK (304 µs
+    at the 1 Mbit/s basic rate) = 1.648 ms and the collisions' share. The datagram is 36 bytes
+    short of the payload (LLC, IP, UDP headers), so the frames match; with all six packets of
+    an instant arriving together about half the attempts collide on both, and the two agree
+    within 2 %."""
     python, ns3 = rows
     for a, b in zip(python, ns3):
         per_packet = [r["airtime"] * 20.0 / r["delivered"] for r in (a, b)]
-        assert 1.648e-3 <= per_packet[0] <= 1.05 * 1.648e-3
-        assert 1.0 <= per_packet[1] / per_packet[0] <= 1.10, per_packet
+        assert 1.10 * 1.648e-3 <= per_packet[0] <= 1.25 * 1.648e-3
+        assert per_packet[1] == pytest.approx(per_packet[0], rel=0.02), per_packet
 
 
 @needs_ns3
@@ -260,7 +266,7 @@ def test_ns3_hops_count_and_stamp_as_the_python_links_do(ns3_jobs):
     for name, stats, service, mu in checks["chain"]["links"]:
         assert stats["sent"] == stats["delivered"] == 20 and not stats["dropped"], name
         # the next node has the frame at the DATA's end; its sender's service ends at the ACK
-        assert 20 * 1.648e-3 <= service <= stats["delay_sum"] + 20 * (10e-6 + 304e-6), name
+        assert 20 * 1.648e-3 <= service <= stats["delay_sum"] + 20 * (10e-6 + 304e-6 + 2e-6), name  # (+ 2δ)
         assert mu == {"0": 0.5}, name
     flood = checks["flood"]
     link, lost = flood["link"], [f for f in flood["fates"] if f[4] is not None]
@@ -361,11 +367,12 @@ def test_an_ns3_experiment_is_checked_like_a_packet_one():
 @needs_ns3
 def test_the_cca_window_brings_the_aligned_delays_to_ns3s(rows):
     """Every loop samples at the same instants: without the CCA window our stations sense
-    each other's frame the instant it starts and queue behind it (delays ~19 % below
+    each other's frame the instant it starts and queue behind it (delays ~20 % below
     ns-3's); with the DSSS aCCATime those deciding together collide, as on ns-3."""
     from cosim.federates.packet_network import network_study
 
-    python, ns3 = rows
+    _, ns3 = rows
+    python = network_study(load_experiment(EXPERIMENT, ["network.mac=dcf"])[0], PERIODS, 20.0)
     exp, _ = load_experiment(EXPERIMENT, ["network.mac=dcf", "network.dcf.cca_time=15e-6"])
     with_cca = network_study(exp, PERIODS, 20.0)
     for a, c, b in zip(python, with_cca, ns3):

@@ -345,6 +345,40 @@ def test_with_capture_a_receiver_keeps_the_frame_whose_preamble_it_had(offset, f
             assert fa.stats.delivered == fc.stats.delivered == 1 and len(net.mac.frames) == 5
 
 
+@pytest.mark.parametrize("where", ["in range", "sensed only"])
+def test_with_capture_eifs_follows_only_a_frame_whose_preamble_was_detected(where):
+    """A and B send to C at the same instant (within the CCA time): their frames collide, and neither preamble is
+    detected anywhere (both arrive within 4 µs). D's packet arrives 60 µs after the collision:
+    without capture D defers EIFS from the frame it could not decode (the protocol model,
+    ns-2); with capture it saw only energy, as ns-3's PHY does, so DIFS has passed and it sends
+    at once. ``sensed only``: D beyond the transmission range of A and B, within their carrier
+    sense (a frame too weak to decode: energy, no EIFS, with capture)."""
+    d = (0.0, 100.0) if where == "in range" else (0.0, 300.0)
+    topo = Topology({"A": (0.0, 0.0), "B": (10.0, 0.0), "C": (5.0, 50.0), "D": d, "E": (d[0], d[1] + 10.0)},
+                    250, 250 if where == "in range" else 400)
+    timing = Timing(SIZE)
+    for capture in (False, True):
+        net = Network(topo, mac_options={"trace": True, "capture": capture, "cca_time": CCA_TIME},
+                      rng=np.random.default_rng(5))
+        fa, fb, fd = net.add_flow("a", "A", "C"), net.add_flow("b", "B", "C"), net.add_flow("d", "D", "E")
+        t0 = 0.1
+        net.sim.schedule(t0, net.send, fa, SIZE)
+        net.sim.schedule(t0, net.send, fb, SIZE)
+        heard_end = t0 + timing.data + max(propagation_delay(float(topo.distance[topo.index[x], topo.index["D"]]))
+                                           for x in "AB")
+        arrival = heard_end + 60e-6
+        net.sim.schedule(arrival, net.send, fd, SIZE)
+        net.run(1.0)
+        first = sorted(f for f in net.mac.frames if f[2] == "DATA")
+        assert [f[0] for f in first[:2]] == [t0, t0] and not first[0][5] and not first[1][5]
+        d_start = next(f[0] for f in first if f[3] == "D")
+        if capture:
+            assert d_start == pytest.approx(arrival, abs=1e-12)     # idle for DIFS already
+        else:
+            assert d_start == pytest.approx(heard_end + timing.eifs, abs=1e-9)   # EIFS, then at once
+        assert fd.stats.delivered == 1
+
+
 def test_hidden_terminals_collide_and_rts_cts_helps():
     hidden, net_h = hidden_pair(250)
     sensed, net_s = hidden_pair(450)

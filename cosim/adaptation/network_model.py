@@ -100,18 +100,40 @@ class ProfiledDelay(QueueDelay):
     window: int = 200
     min_samples: int = 5
     samples: deque = field(default_factory=deque, repr=False)
+    # the samples as two rows of floats, the newest at column _end − 1: ``fit`` reads a view
+    # instead of converting the deque at every update (the same numbers, the same fit)
+    _rows: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
+    _end: int = field(default=0, init=False, repr=False, compare=False)
 
     def add(self, sigma: float, delay: float) -> None:
         if sigma > 0 and delay > 0 and math.isfinite(sigma) and math.isfinite(delay):
             self.samples.append((float(sigma), float(delay)))
             while len(self.samples) > self.window:
                 self.samples.popleft()
+            self._push(float(sigma), float(delay))
             self.fit()
 
-    def fit(self) -> None:
-        if len(self.samples) < self.min_samples:
+    def _push(self, sigma: float, delay: float) -> None:
+        rows, end, n = self._rows, self._end, len(self.samples)
+        if rows is None or rows.shape[1] < 2 * n:  # first sample, or a wider window
+            self._rows = np.empty((2, 2 * max(self.window, n)))
+            self._rows[:, :n] = np.array(self.samples).T
+            self._end = n
             return
-        s, d = np.array(self.samples).T
+        if end == rows.shape[1]:  # full: the n − 1 kept move to the front
+            rows[:, :n - 1] = rows[:, end - n + 1:end]
+            end = n - 1
+        rows[0, end], rows[1, end] = sigma, delay
+        self._end = end + 1
+
+    def fit(self) -> None:
+        n = len(self.samples)
+        if n < self.min_samples:
+            return
+        if self._rows is not None and self._end >= n:
+            s, d = self._rows[:, self._end - n:self._end]
+        else:
+            s, d = np.array(self.samples).T
         if np.ptp(s) <= 1e-12 * s.max():
             return
         w = 1.0 / d

@@ -531,15 +531,14 @@ class DCF:
             for e in rx:                  # any overlap at j destroys both frames there (no capture)
                 if e[3] > a and e[2] < b:
                     if capture:
-                        first, later = (e, None) if e[2] <= a else (None, e)
-                        if later is not None:
-                            later[4] = False
-                            if later[2] < a + PREAMBLE_DETECTION:
-                                detected = False
-                        else:
+                        if e[2] <= a:     # this one arrives on a busy medium
                             detected = False
-                            if a < first[2] + PREAMBLE_DETECTION:
-                                first[4] = False
+                            if a < e[2] + PREAMBLE_DETECTION:
+                                e[4] = False
+                        else:             # e (a SIFS response registered ahead) arrives during this one
+                            e[4] = False
+                            if e[2] < a + PREAMBLE_DETECTION:
+                                detected = False
                     if capture and e[1] and e[2] + PREAMBLE_DETECTION <= a:
                         ok = False        # ... or, with capture, j keeps a frame it had locked on
                     else:

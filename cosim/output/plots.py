@@ -59,8 +59,19 @@ def first_burst(resolved: dict) -> tuple[float, float] | None:
     return (b["start"], b["duration"])
 
 
+# points per line at most: a figure 990 px wide shows no more, and its memory (matplotlib
+# copies each line's vertices several times) then does not grow with the run's length
+MAX_POINTS = 4096
+
+
+def _rows(n: int, limit: int) -> np.ndarray:
+    """Indices of at most ``limit`` (+1) of n rows, evenly strided, the last one included."""
+    rows = np.arange(0, n, max(1, -(-n // limit)))
+    return rows if not n or rows[-1] == n - 1 else np.append(rows, n - 1)
+
+
 def write_plots(records: list[LoopRecord], out: Path, report: dict, burst: tuple[float, float] | None = None,
-                timelines: Timelines | None = None, max_points: int = 20000) -> None:
+                timelines: Timelines | None = None, max_points: int = MAX_POINTS) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -69,9 +80,8 @@ def write_plots(records: list[LoopRecord], out: Path, report: dict, burst: tuple
     timelines = timelines or Timelines()
 
     def thin(rec: LoopRecord):
-        step = max(1, len(rec.t) // max_points)
-        return (np.asarray(rec.t[::step]), np.asarray(rec.r[::step]), np.asarray(rec.y[::step]),
-                np.asarray(rec.T[::step]))
+        rows = _rows(len(rec.t), max_points)
+        return (np.asarray(rec.t)[rows], np.asarray(rec.r)[rows], np.asarray(rec.y)[rows], np.asarray(rec.T)[rows])
 
     series = [thin(rec) for rec in records]
     end = report.get("simulated") or max(float(rec.t[-1]) for rec in records if rec.t)
@@ -166,7 +176,8 @@ def _sampling_time(plt, records, series, out: Path, adaptation: dict | None, his
             continue
         h = history.get(rec.name)
         if h is not None and len(h):
-            ax.plot(np.asarray(h.column("t")), np.asarray(h.column("D")), color=colour, ls="--", lw=0.8,
+            rows = _rows(len(h), MAX_POINTS)
+            ax.plot(np.asarray(h.column("t"))[rows], np.asarray(h.column("D"))[rows], color=colour, ls="--", lw=0.8,
                     drawstyle="steps-post", label=once("delay requirement D_h (Table I)"))
         elif lp.get("delay_requirement") is not None:
             ax.axhline(lp["delay_requirement"], color=colour, ls="--", lw=0.7, label=once("final delay requirement D_h"))
@@ -184,14 +195,15 @@ def _sampling_time(plt, records, series, out: Path, adaptation: dict | None, his
 
 def _network(plt, windows: NetworkWindows, out: Path, network: dict, events: list[dict] = ()) -> None:
     """Per-flow delay and loss per window, and the channel's load, over the run."""
-    t = np.asarray(windows.column("t"))
+    rows = _rows(len(windows.series), MAX_POINTS // 2)  # (counters since t = 0: coarser windows, still exact)
+    t = np.asarray(windows.column("t"))[rows]
     mid, width = (t[1:] + t[:-1]) / 2, np.diff(t)
     fig, axes = plt.subplots(3, 1, figsize=(9, 7.5), sharex=True)
     many = len(windows.flows) > 12
     colours: dict[str, str] = {}
     sent_total = np.zeros(len(mid))
     for i, name in enumerate(windows.flows):
-        d = {k: np.diff(np.asarray(windows.column(k, i))) for k in ("sent", "delivered", "lost", "delay_sum")}
+        d = {k: np.diff(np.asarray(windows.column(k, i))[rows]) for k in ("sent", "delivered", "lost", "delay_sum")}
         sent_total += d["sent"]
         loop = name.rsplit("/", 1)[0]
         style = dict(lw=0.5 if many else 0.9, ls="--" if name.endswith("/control") else "-", label=None if many else name)
@@ -216,7 +228,7 @@ def _network(plt, windows: NetworkWindows, out: Path, network: dict, events: lis
     if network.get("capacity"):
         axes[2].plot(mid, sent_total * 8 * network["packet_size"] / width / network["capacity"] * 100, lw=0.9,
                      label="payload load (Σ bits sent / capacity)")
-    airtime = np.asarray(windows.column("airtime"))
+    airtime = np.asarray(windows.column("airtime"))[rows]
     if np.isfinite(airtime).all():
         axes[2].plot(mid, np.diff(airtime) / width * 100, lw=0.9, label="airtime (a frame on the air)")
     axes[2].set_ylabel("channel [%]")

@@ -452,12 +452,12 @@ class CrossLayerFederate:
         is smooth in the rates — the per-link ĉ_l under contention is not: it counts the
         waiting for the neighbours, swings with who wins the channel, and rings about a MAC's
         knee; where N[l] is not a clique the constraint is conservative (it implies every
-        clique's). Measured: the multi-hop grid settles in 28-37 s on max-weight (9.3-11.5 ms
-        never settling on the links' own constraints); on DCF, where hidden terminals make
-        N[l] no clique and Bianchi's c_l optimistic for it, the grid's middle loop loses
-        1.4-1.9 % cold from 50 ms (seeds 1-3) against 3.3 % on its own (y_l + σ_l)/ĉ_l, which at
-        low load reads an idle channel and let the rates run into the hidden terminals. Not
-        sharing a channel: the link's own (y_l + σ_l)/ĉ_l.
+        clique's). Measured: the multi-hop grid settles in 37-41 s on max-weight (on the
+        links' own constraints its T_h, 9.3-11.5 ms, never settled); on DCF, where hidden
+        terminals make N[l] no clique and Bianchi's c_l optimistic for it, the grid's middle
+        loop loses 1.4-1.9 % cold from 50 ms (seeds 1-3) against 3.3 % on its own
+        (y_l + σ_l)/ĉ_l, which at low load reads an idle channel and let the rates run into
+        the hidden terminals. Not sharing a channel: the link's own (y_l + σ_l)/ĉ_l.
         """
         s = self.links[i]
         cap = self._capacity(s)
@@ -540,8 +540,9 @@ class CrossLayerFederate:
         collapses, and the rates overshoot the knee into queue-full losses. Once
         0 ≤ T_h − D_h ≤ ε (optimal) D_h is kept while T_h stays within ``FOUND_BAND`` of it:
         the paper's a_h/m, or any step taken on a measured T_h whose noise is wider than ε,
-        dithers D_h about the answer for minutes and each step kicks T_h. The search starts again where T_h moves away, from the full step
-        where it moved more than a quarter or the network changed (:meth:`_restart_table_one`)."""
+        dithers D_h about the answer for minutes and each step kicks T_h. The search starts
+        again where T_h moves away, from the full step where it moved more than a quarter or
+        the network changed (:meth:`_restart_table_one`)."""
         eps = self.params.epsilon
         T = float(np.mean([x for s, x in lp.recent if s > t - self.params.settle_window + 1e-9]))
         if lp.found:

@@ -7,7 +7,9 @@ process; then ns-3 3.44 simulating only the network: the same nodes, routes and 
 run, evenly over the same duration, aligned as the loops' instants are. ns-3's time is that
 of ``Simulator::Run`` alone (its import and the glue's compilation, 13–20 s, and building the
 network are not counted), and its whole process apart. Rounds interleave the runs so that
-both see the same machine; medians and the ratios of medians are printed.
+both see the same machine; medians and the ratios of medians are printed. Where the network
+kernel is compiled (setup.py), each round also runs ours on its pure-Python sources
+(``NCS_COSIM_PURE_PYTHON=1``; the same report, checked) and prints compiled / Python.
 
     .venv/bin/python benchmarks/bench_vs_ns3.py [--rounds 3] [--only single_hop|grid] [--duration 180]
 """
@@ -16,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -51,11 +54,13 @@ print(json.dumps({"run": run, "delivered": delivered}))
 """
 
 
-def ours(path: Path, overrides: list[str], duration: float, out: Path) -> tuple[float, dict]:
+def ours(path: Path, overrides: list[str], duration: float, out: Path, pure: bool = False) -> tuple[float, dict]:
     cmd = COSIM + ["run", str(path), "-q", "--out", str(out), "--set", f"duration={duration}"]
     cmd += [a for o in overrides for a in ("--set", o)]
+    env = {**os.environ, "NCS_COSIM_PURE_PYTHON": "1"} if pure else {k: v for k, v in os.environ.items()
+                                                                       if k != "NCS_COSIM_PURE_PYTHON"}
     start = time.perf_counter()
-    subprocess.run(cmd, check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
+    subprocess.run(cmd, check=True, cwd=ROOT, stdout=subprocess.DEVNULL, env=env)
     return time.perf_counter() - start, json.loads((out / "report.json").read_text())
 
 
@@ -76,13 +81,21 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=180.0)
     args = ap.parse_args()
     names = [args.only] if args.only else list(EXPERIMENTS)
-    times = {n: {"ours": [], "ns3": [], "ns3_process": []} for n in names}
+    import network
+
+    compiled = bool(network.COMPILED)
+    times = {n: {"ours": [], "ns3": [], "ns3_process": [], "pure": []} for n in names}
     facts = {}
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(args.rounds):
             for n in names:
                 path, overrides = EXPERIMENTS[n]
                 wall, report = ours(path, overrides, args.duration, Path(tmp) / f"{n}{r}")
+                if compiled:
+                    pure, same = ours(path, overrides, args.duration, Path(tmp) / f"{n}{r}p", pure=True)
+                    if same != report:
+                        raise SystemExit(f"{n}: the pure-Python kernel gave another report")
+                    times[n]["pure"].append(pure)
                 run, whole, delivered = ns3(path, overrides, report, args.duration)
                 times[n]["ours"].append(wall)
                 times[n]["ns3"].append(run)
@@ -94,13 +107,16 @@ def main() -> None:
                       f"(whole process {whole:.2f} s)", flush=True)
     print(f"\n{args.duration:g} s simulated, medians of {args.rounds} interleaved rounds:")
     for n in names:
-        m = {k: statistics.median(v) for k, v in times[n].items()}
+        m = {k: statistics.median(v) for k, v in times[n].items() if v}
         ours_delivered, ns3_delivered, instants = facts[n]
         print(f"{n}: ours {m['ours']:.2f} s whole process ({1e6 * m['ours'] / ours_delivered:.1f} µs per delivered "
               f"packet, {1e6 * m['ours'] / instants:.1f} µs per loop instant); ns-3 {m['ns3']:.2f} s simulating the "
               f"network alone ({1e6 * m['ns3'] / ns3_delivered:.1f} µs per delivered packet), {m['ns3_process']:.2f} s "
               f"as a process; ns-3 / ours = {m['ns3'] / m['ours']:.2f} (goal ≥ 4), whole processes "
               f"{m['ns3_process'] / m['ours']:.2f}")
+        if "pure" in m:
+            print(f"  compiled kernel / pure Python: {m['ours']:.2f} / {m['pure']:.2f} s = {m['ours'] / m['pure']:.3f} per "
+                  f"delivered packet and per loop instant (the same packets and instants)")
 
 
 if __name__ == "__main__":

@@ -96,6 +96,7 @@ from .phy80211 import (ACK_BYTES, BASIC_RATE, CTS_BYTES, CW_MAX, CW_MIN, DATA_RA
                        MAC_HEADER_BYTES, PLCP_HEADER_BITS, PLCP_RATE, PREAMBLE_BITS, PREAMBLE_DETECTION, RTS_BYTES,
                        SHORT_RETRY_LIMIT, SIFS, SLOT)
 from .topology import propagation_delay
+from .events import Event, Simulator
 
 # station phases
 IDLE, CONTEND, WAIT_CTS, WAIT_DATA, WAIT_ACK = range(5)
@@ -202,7 +203,7 @@ class DCF:
         if data_rate <= 0 or basic_rate <= 0 or slot <= 0 or sifs < 0:
             raise ValueError("rates and slot must be > 0, sifs >= 0")
         self.net = network
-        self.sim = network.sim
+        self.sim: Simulator = network.sim
         self.cw_min, self.cw_max = cw_min, cw_max
         self.short_retry_limit, self.long_retry_limit = short_retry_limit, long_retry_limit
         self.rts_threshold = rts_threshold
@@ -238,7 +239,7 @@ class DCF:
         # invalidates it, so a busy medium costs no heap work
         self._calendar: list[tuple] = []
         self._seq = count()
-        self._wake = None
+        self._wake: Event | None = None
         self._wake_at = INF
 
         # all randomness from a child of the network's generator, drawn in blocks
@@ -304,8 +305,8 @@ class DCF:
         s.arrivals.append(link)
         if s.packet is None:
             if s.phase == IDLE:
-                self._take(s)
-                self._access(s, s.packet.hop > 0)
+                packet = self._take(s)
+                self._access(s, packet.hop > 0)
                 self._rearm()
             elif s.phase == CONTEND:   # a post-backoff is running: the packet waits for it
                 self._take(s)
@@ -343,7 +344,7 @@ class DCF:
 
     # ------------------------------------------------------------------ packets in and out of service
 
-    def _take(self, s: Station) -> None:
+    def _take(self, s: Station) -> Packet:
         """Pop the oldest packet of the station's links into service (ns-2's one IFQ per node)."""
         link = s.arrivals.popleft()
         s.packet = packet = link.queue.pop(self.sim.now)
@@ -351,6 +352,7 @@ class DCF:
         s.dest = self._by_node[link.dst]
         s.short_count = s.long_count = 0
         s.use_rts = self.rts_threshold is not None and MAC_HEADER_BYTES + packet.size > self.rts_threshold
+        return packet
 
     def _done(self, s: Station) -> None:
         """The packet left service (delivered or dropped): reset CW, post-backoff, next packet."""
@@ -475,14 +477,18 @@ class DCF:
             s.attempt_end = now + self.rts_air
             self.rts_sent += 1
             sifs = self.sifs
-            nav = sifs + self.cts_air + sifs + self.data_airtime(s.packet.size) + sifs + self.ack_air
-            self._transmit(s, RTS, s.dest, now, self.rts_air, nav)
+            packet: Packet = s.packet  # type: ignore[assignment]  # (in service: set)
+            dest: Station = s.dest  # type: ignore[assignment]
+            nav = sifs + self.cts_air + sifs + self.data_airtime(packet.size) + sifs + self.ack_air
+            self._transmit(s, RTS, dest, now, self.rts_air, nav)
         else:
             self._send_data(s)
 
     def _send_data(self, s: Station) -> None:
         now = self.sim.now
-        link, packet = s.link, s.packet
+        link: Link = s.link  # type: ignore[assignment]  # (in service: set)
+        packet: Packet = s.packet  # type: ignore[assignment]
+        dest: Station = s.dest  # type: ignore[assignment]
         air = self._data_air.get(packet.size)
         if air is None:
             air = self.data_airtime(packet.size)
@@ -493,7 +499,7 @@ class DCF:
         self.attempts += 1
         if self.net.on_event is not None:
             self.net.transmitting(link, packet)
-        self._transmit(s, DATA, s.dest, now, air, self._data_nav)
+        self._transmit(s, DATA, dest, now, air, self._data_nav)
 
     def _transmit(self, s: Station, kind: int, to: Station, start: float, air: float, nav: float) -> None:
         """Put a frame on the air over [start, start + air]: carrier sense and reception state of every
@@ -642,7 +648,8 @@ class DCF:
 
     def _data_end(self, s: Station, r: Station, ok: bool, end: float) -> None:
         if ok:
-            if s.link.loss.lost():
+            link: Link = s.link  # type: ignore[assignment]  # (in service: set)
+            if link.loss.lost():
                 self.channel_losses += 1
                 t = end + s.delay[r.index] + self.eifs   # the receiver got it with errors
                 if t > r.eifs_until:
@@ -660,7 +667,8 @@ class DCF:
         t_cts = now + self.sifs
         # the addressee answers if its NAV is clear and it is not inside an exchange of its own (ns-2 recvRTS)
         if ok and r.nav <= now and r.phase not in (WAIT_CTS, WAIT_DATA, WAIT_ACK) and r.tx_end <= t_cts:
-            nav = self.sifs + self.data_airtime(s.packet.size) + self.sifs + self.ack_air
+            packet: Packet = s.packet  # type: ignore[assignment]  # (in service: set)
+            nav = self.sifs + self.data_airtime(packet.size) + self.sifs + self.ack_air
             self._transmit(r, CTS, s, t_cts, self.cts_air, nav)
         else:
             self._fail_at(s, s.attempt_end + self.cts_timeout, False)
@@ -694,7 +702,7 @@ class DCF:
         t = s.attempt_end + self.eifs     # resume with the nodes that saw the failed frame
         if t > s.eifs_until:
             s.eifs_until = t
-        packet = s.packet
+        packet: Packet = s.packet  # type: ignore[assignment]  # (in service: set)
         if failures >= limit:
             link = s.link
             self.drops += 1

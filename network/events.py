@@ -14,7 +14,10 @@ from heapq import heappop, heappush
 from itertools import count
 from typing import Any, Callable
 
+from mypy_extensions import mypyc_attr
 
+
+@mypyc_attr(native_class=False)  # (compiled: a list subclass stays a Python class)
 class Event(list):
     """A scheduled callback: ``[time, seq, callback, args]``; ``callback is None`` once cancelled."""
 
@@ -35,7 +38,7 @@ class Event(list):
 class Simulator:
     def __init__(self) -> None:
         self.now = 0.0
-        self._heap: list[Event] = []
+        self._heap: list[list[Any]] = []  # Events, and plain lists from call_at
         self._seq = count()
         self.halted = False  # set by a callback to end the current run_ahead() after it
 

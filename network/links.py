@@ -105,7 +105,7 @@ class Bernoulli(LossModel):
             self._u, self._i = self._rng.random(self.BLOCK), 0
         x = self._u[self._i]
         self._i += 1
-        return x < self.p
+        return bool(x < self.p)  # (a Python bool, as annotated: the compiled DCF checks it)
 
 
 class GilbertElliott(LossModel):
@@ -138,7 +138,7 @@ class GilbertElliott(LossModel):
         u1, u2 = self._u[self._i], self._u[self._i + 1]
         self._i += 2
         self.bad = (u1 >= self.p_bg) if self.bad else (u1 < self.p_gb)
-        return u2 < (self.loss_bad if self.bad else self.loss_good)
+        return bool(u2 < (self.loss_bad if self.bad else self.loss_good))
 
 
 class DropTailQueue:

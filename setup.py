@@ -2,11 +2,27 @@
 ``NCS_COSIM_PURE_PYTHON=1`` at install builds nothing, at run time imports the Python sources
 (network/__init__.py). Everything else is in pyproject.toml."""
 
+import hashlib
+import json
 import os
 
 from setuptools import setup
+from setuptools.command.build_ext import build_ext
 
 KERNEL = ["network/events.py", "network/dcf.py"]
+BUILT_FROM = "network/kernel_sources.json"  # each compiled module's source digest
+
+
+class BuildKernel(build_ext):
+    """build_ext that records what it compiled: network/__init__.py runs a source edited since
+    as Python (a rebuild that leaves the C unchanged would leave old file times)."""
+
+    def run(self):
+        super().run()
+        digests = {path: hashlib.sha256(open(path, "rb").read()).hexdigest() for path in KERNEL}
+        for root in {"." if self.inplace else self.build_lib}:
+            with open(os.path.join(root, BUILT_FROM), "w") as f:
+                json.dump(digests, f, indent=1)
 
 
 def ext_modules():
@@ -19,4 +35,4 @@ def ext_modules():
                     group_name="network.kernel")
 
 
-setup(ext_modules=ext_modules())
+setup(ext_modules=ext_modules(), cmdclass={"build_ext": BuildKernel})

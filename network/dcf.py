@@ -91,12 +91,12 @@ from heapq import heappop, heappush
 from itertools import count
 from typing import Iterable
 
+from .events import Event, Simulator
 from .links import CHANNEL_LOSS, LINK_DOWN, RETRY_LIMIT, Link, Packet
 from .phy80211 import (ACK_BYTES, BASIC_RATE, CTS_BYTES, CW_MAX, CW_MIN, DATA_RATE, LONG_RETRY_LIMIT,
                        MAC_HEADER_BYTES, PLCP_HEADER_BITS, PLCP_RATE, PREAMBLE_BITS, PREAMBLE_DETECTION, RTS_BYTES,
                        SHORT_RETRY_LIMIT, SIFS, SLOT)
 from .topology import propagation_delay
-from .events import Event, Simulator
 
 # station phases
 IDLE, CONTEND, WAIT_CTS, WAIT_DATA, WAIT_ACK = range(5)

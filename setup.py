@@ -9,7 +9,7 @@ import os
 from setuptools import setup
 from setuptools.command.build_ext import build_ext
 
-KERNEL = ["network/events.py", "network/dcf.py"]
+KERNEL = ["network/events.py", "network/dcf.py"]  # network.KERNEL, as paths (network is not importable here)
 BUILT_FROM = "network/kernel_sources.json"  # each compiled module's source digest
 
 
@@ -19,10 +19,11 @@ class BuildKernel(build_ext):
 
     def run(self):
         super().run()
+        if not self.extensions:
+            return  # (NCS_COSIM_PURE_PYTHON: nothing compiled, nothing to record)
         digests = {path: hashlib.sha256(open(path, "rb").read()).hexdigest() for path in KERNEL}
-        for root in {"." if self.inplace else self.build_lib}:
-            with open(os.path.join(root, BUILT_FROM), "w") as f:
-                json.dump(digests, f, indent=1)
+        with open(os.path.join("." if self.inplace else self.build_lib, BUILT_FROM), "w") as f:
+            json.dump(digests, f, indent=1)
 
 
 def ext_modules():

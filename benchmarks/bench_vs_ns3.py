@@ -26,6 +26,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import network
+
 ROOT = Path(__file__).resolve().parents[1]
 COSIM = [sys.executable, "-m", "cosim.cli"]
 EXPERIMENTS = {
@@ -81,8 +83,6 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=180.0)
     args = ap.parse_args()
     names = [args.only] if args.only else list(EXPERIMENTS)
-    import network
-
     compiled = bool(network.COMPILED)
     times = {n: {"ours": [], "ns3": [], "ns3_process": [], "pure": []} for n in names}
     facts = {}

@@ -5,7 +5,8 @@ The event kernel and the DCF (:data:`KERNEL`) are compiled with mypyc at install
 when a C compiler is there; ``NCS_COSIM_PURE_PYTHON=1`` runs their Python sources instead —
 the same results, bit for bit (benchmarks/same_results.py) — and, set at install, builds
 nothing. A source edited after the build runs as Python too (with a warning) until
-``pip install -e .`` rebuilds it (network/kernel_sources.json: what was compiled). :data:`COMPILED` says which modules run compiled.
+``pip install -e .`` rebuilds it (network/kernel_sources.json: what was compiled).
+:data:`COMPILED` says which modules run compiled.
 """
 
 import hashlib

@@ -110,6 +110,42 @@ def test_the_prices_conflict_neighbourhoods_follow_the_network():
             assert not s.link.up and cl._neighbours[i] == [] and i not in {j for nb in cl._neighbours for j in nb}
 
 
+def test_scheduled_on_the_prices_the_grid_settles_again_within_30_s_after_each_event(tmp_path):
+    """Issue 17's grid (n6 down at 60 s, up at 120 s, 180 s) with the MAC scheduling on the
+    prices (max-weight, eq. 31): after each event every loop's T_h settles again within 30 s
+    (measured 16.0 / 15.4 / 23.0 s after the down, 13.4 / 17.4 / 14.0 after the up) on a new
+    answer — loop 1 sharing its row with loop 2's detour slows (13.8 → 17.5 ms), loop 3 alone
+    on the bottom row speeds up (13.8 → 8.4 ms) — and the network as before gives the answer
+    as before (within 2 %). Outputs bounded, every packet accounted for. On DCF (the YAML's
+    MAC) the grid does not settle within 30 s (README, "Network events")."""
+    import numpy as np
+    from mcap.reader import make_reader
+
+    path = grid_with_events(tmp_path, [{"at": 60, "down": "n6"}, {"at": 120, "up": "n6"}], duration=180.0)
+    out = tmp_path / "run"
+    assert main(["run", str(path), "-q", "--out", str(out), "--set", "network.mac=maxweight"]) == 0
+    report = json.loads((out / "report.json").read_text())
+    down, up = report["events"]
+    assert (down["kind"], up["kind"]) == ("down", "up") and down["reroutes"] and up["reroutes"]
+    for e in (down, up):
+        assert all(v["settled_after"] is not None and v["settled_after"] <= 30 for v in e["loops"].values()), e
+        assert all(v["worst_error"] < 1.0 for v in e["loops"].values()), e
+    flows, links = report["network"]["flows"], report["network"]["links"]
+    assert sum(f["sent"] for f in flows) == sum(f["delivered"] + f["dropped"] for f in flows) + report["network"]["in_network"]
+    assert all(l["sent"] == l["delivered"] + l["dropped"] + l["queued"] for l in links)
+    assert sum(l["queued"] for l in links) == report["network"]["in_network"]
+    rows: dict = {}
+    with open(out / "trace.mcap", "rb") as f:
+        for _, _, m in make_reader(f).iter_messages(topics=["/adaptation/loops"]):
+            x = json.loads(m.data)
+            rows.setdefault(x["loop"], []).append((x["t"], x["T"]))
+    T = {k: np.array(v) for k, v in rows.items()}
+    at = {k: [float(np.median(v[(v[:, 0] >= a - 10) & (v[:, 0] < a), 1])) for a in (60, 120, 180)] for k, v in T.items()}
+    print({k: [round(1e3 * x, 2) for x in v] for k, v in at.items()})
+    assert at["loop1"][1] > 1.15 * at["loop1"][0] and at["loop3"][1] < 0.8 * at["loop3"][0]
+    assert all(abs(v[2] / v[0] - 1) < 0.02 for v in at.values()), at
+
+
 def test_the_single_hop_rides_out_a_loss_burst_and_returns():
     """Issue 17: 50 % loss on every link for 20 s (max-weight, adaptive): T_h lengthens during
     the burst — each extra attempt is airtime the channel took, so each link counts less

@@ -134,10 +134,15 @@ class ProfiledDelay(QueueDelay):
             s, d = self._rows[:, self._end - n:self._end]
         else:
             s, d = np.array(self.samples).T
-        if np.ptp(s) <= 1e-12 * s.max():
+        top = s.max()
+        if top - s.min() <= 1e-12 * top:  # (np.ptp, without its ~10 µs of overhead: refitted at every update)
             return
         w = 1.0 / d
-        (a, b), _ = nnls(np.column_stack([self.L / s, np.ones_like(s)]) * w[:, None], d * w)
+        A = np.empty((len(s), 2))  # [L/s, 1] · w, row by row, as column_stack would give it
+        np.divide(self.L, s, out=A[:, 0])
+        A[:, 0] *= w
+        A[:, 1] = w
+        (a, b), _ = nnls(A, d * w)
         if a > 0:
             self.a, self.b = float(a), float(b)
 

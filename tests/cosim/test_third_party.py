@@ -8,10 +8,7 @@ linearized plant with its PI controller (scipy) for the tracking bounds.
 
 from __future__ import annotations
 
-import contextlib
-import json
 import math
-import shutil
 import textwrap
 import zipfile
 from contextlib import ExitStack
@@ -24,7 +21,7 @@ import scipy.signal
 pythonfmu = pytest.importorskip("pythonfmu")
 
 from cosim.cli import main  # noqa: E402
-from cosim.errors import ConfigError, CosimError, FMUError  # noqa: E402
+from cosim.errors import ConfigError, CosimError  # noqa: E402
 from cosim.scenario.loading import parse_experiment  # noqa: E402
 from cosim.fmu.instance import FMUModel  # noqa: E402
 from cosim.fmu.inspect_fmu import describe, format_text  # noqa: E402

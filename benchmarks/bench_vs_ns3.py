@@ -117,6 +117,12 @@ def main() -> None:
         if "pure" in m:
             print(f"  compiled kernel / pure Python: {m['ours']:.2f} / {m['pure']:.2f} s = {m['ours'] / m['pure']:.3f} per "
                   f"delivered packet and per loop instant (the same packets and instants)")
+        # each round's runs are neighbours in time: their ratio shares the machine's mood of the moment
+        t = times[n]
+        paired = [f"ns-3 / ours {statistics.median(a / b for a, b in zip(t['ns3'], t['ours'])):.2f}"]
+        if t["pure"]:
+            paired.append(f"compiled / Python {statistics.median(a / b for a, b in zip(t['ours'], t['pure'])):.3f}")
+        print("  medians of the rounds' own ratios: " + ", ".join(paired))
 
 
 if __name__ == "__main__":

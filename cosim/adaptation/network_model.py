@@ -138,7 +138,7 @@ class ProfiledDelay(QueueDelay):
         if top - s.min() <= 1e-12 * top:  # (np.ptp, without its ~10 µs of overhead: refitted at every update)
             return
         w = 1.0 / d
-        A = np.empty((len(s), 2))  # [L/s, 1] · w, row by row, as column_stack would give it
+        A = np.empty((len(s), 2))  # the floats of column_stack([L/s, 1]) · w, without its copies
         np.divide(self.L, s, out=A[:, 0])
         A[:, 0] *= w
         A[:, 1] = w

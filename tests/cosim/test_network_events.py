@@ -119,7 +119,8 @@ def test_scheduled_on_the_prices_the_grid_settles_again_within_30_s_after_each_e
     as before (within 2 %). Outputs bounded, every packet accounted for. On DCF (the YAML's
     MAC) the grid does not settle within 30 s (README, "Network events")."""
     import numpy as np
-    from mcap.reader import make_reader
+
+    from cosim.output.compare import load_run, read_trace
 
     path = grid_with_events(tmp_path, [{"at": 60, "down": "n6"}, {"at": 120, "up": "n6"}], duration=180.0)
     out = tmp_path / "run"
@@ -134,13 +135,10 @@ def test_scheduled_on_the_prices_the_grid_settles_again_within_30_s_after_each_e
     assert sum(f["sent"] for f in flows) == sum(f["delivered"] + f["dropped"] for f in flows) + report["network"]["in_network"]
     assert all(l["sent"] == l["delivered"] + l["dropped"] + l["queued"] for l in links)
     assert sum(l["queued"] for l in links) == report["network"]["in_network"]
-    rows: dict = {}
-    with open(out / "trace.mcap", "rb") as f:
-        for _, _, m in make_reader(f).iter_messages(topics=["/adaptation/loops"]):
-            x = json.loads(m.data)
-            rows.setdefault(x["loop"], []).append((x["t"], x["T"]))
-    T = {k: np.array(v) for k, v in rows.items()}
-    at = {k: [float(np.median(v[(v[:, 0] >= a - 10) & (v[:, 0] < a), 1])) for a in (60, 120, 180)] for k, v in T.items()}
+    traced = load_run(out)
+    read_trace(traced)  # /adaptation/loops: T_h at every update
+    at = {k: [float(np.median(v["T"][(v["t"] >= a - 10) & (v["t"] < a)])) for a in (60, 120, 180)]
+          for k, v in traced.adaptation.items()}
     print({k: [round(1e3 * x, 2) for x in v] for k, v in at.items()})
     assert at["loop1"][1] > 1.15 * at["loop1"][0] and at["loop3"][1] < 0.8 * at["loop3"][0]
     assert all(abs(v[2] / v[0] - 1) < 0.02 for v in at.values()), at

@@ -85,6 +85,9 @@ class QueueDelay:
             return np.where(d > self.b, self.a * self.L / np.maximum(d - self.b, 0.0), np.inf)
 
 
+MIN_SPREAD = 0.01  # ProfiledDelay fits φ only to margins that differ by more than this part
+
+
 @dataclass
 class ProfiledDelay(QueueDelay):
     """φ(σ) = a·L/σ + b fitted to measured (σ, delay) pairs, as the paper profiles φ online.
@@ -93,8 +96,12 @@ class ProfiledDelay(QueueDelay):
     queueing delay noise grows with the delay), over the last ``window`` samples. The
     family keeps φ convex and decreasing whatever the data (which the double-price updates
     need, eq. 33); b absorbs the per-hop overhead that does not shrink with the margin.
-    Until ``min_samples`` samples with two distinct σ arrived, a, b stay at the prior
-    (the queue model). ``add`` refits each time (two parameters: cheap).
+    Until ``min_samples`` samples arrived whose σ spread over more than ``MIN_SPREAD`` of
+    the largest, a, b stay at the prior (the queue model): over a narrower range a·L/σ and b
+    cannot be told apart. (A link a rerouting brought into a route, far below its MAC's knee,
+    measures σ ≈ ĉ_l at every update; fitted anyway, nnls gave a = 1e-13 — a flat φ whose
+    φ' ≈ 0 lifted its flows' delay-price cap to 1e15 and μ_f to 1e12 for an update.)
+    ``add`` refits each time (two parameters: cheap).
     """
 
     window: int = 200
@@ -135,7 +142,7 @@ class ProfiledDelay(QueueDelay):
         else:
             s, d = np.array(self.samples).T
         top = s.max()
-        if top - s.min() <= 1e-12 * top:  # (np.ptp, without its ~10 µs of overhead: refitted at every update)
+        if top - s.min() <= MIN_SPREAD * top:  # (np.ptp, without its ~10 µs of overhead: refitted at every update)
             return
         w = 1.0 / d
         A = np.empty((len(s), 2))  # the floats of column_stack([L/s, 1]) · w, without its copies

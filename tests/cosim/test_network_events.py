@@ -144,6 +144,27 @@ def test_scheduled_on_the_prices_the_grid_settles_again_within_30_s_after_each_e
     assert all(abs(v[2] / v[0] - 1) < 0.02 for v in at.values()), at
 
 
+@pytest.mark.parametrize("seed", [2, 5])
+def test_a_rerouted_flows_delay_price_stays_on_its_scale(tmp_path, seed):
+    """After n6 goes down loop 2's flows start on links that had carried nothing (n5 → n1,
+    n8 → n4): their delay profile keeps the queue model until its margins spread, so the
+    delay price's cap (eq. 33) stays finite and μ_f stays below what the start transient
+    reached (before the fix, seeds 2 and 5: μ_f = 9e12 and 4e13 for an update)."""
+    import numpy as np
+
+    from cosim.output.compare import load_run, read_trace
+
+    path = grid_with_events(tmp_path, [{"at": 60, "down": "n6"}], duration=70.0)
+    out = tmp_path / "run"
+    assert main(["run", str(path), "-q", "--out", str(out), "--set", f"seed={seed}"]) == 0
+    run = load_run(out)
+    read_trace(run)
+    mu = {k: (v["t"], np.fmax(np.nan_to_num(v["mu_sensor"]), np.nan_to_num(v["mu_control"]))) for k, v in run.adaptation.items()}
+    before = max(m[t < 60].max() for t, m in mu.values())
+    t, m = mu["loop2"]
+    assert 0 < m[t >= 60].max() <= before, (m[t >= 60].max(), before)
+
+
 def test_the_single_hop_rides_out_a_loss_burst_and_returns():
     """Issue 17: 50 % loss on every link for 20 s (max-weight, adaptive): T_h lengthens during
     the burst — each extra attempt is airtime the channel took, so each link counts less

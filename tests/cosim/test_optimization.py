@@ -142,6 +142,24 @@ def test_profiled_delay_keeps_prior_until_enough_samples():
     assert len(p.samples) == 3
 
 
+def test_profiled_delay_keeps_prior_while_the_margins_do_not_spread():
+    """A link that a rerouting brought into a route, far below its MAC's knee, measures its
+    margin ≈ its capacity at every update (network.events: the grid's n5 → n1 after n6 went
+    down, σ within 0.3 %): a fit there cannot tell a·L/σ from b and gave a ≈ 1e-13, a flat φ
+    whose φ' ≈ 0 unbounded the delay price's cap (eq. 33). It keeps the queue model until the
+    margins spread; then it fits."""
+    rng = np.random.default_rng(7)
+    phi = lambda s: 1.5 * L / s + 0.001
+    p = ProfiledDelay(L)
+    for s in 1.04e6 * (1 + rng.uniform(-0.003, 0.003, 20)):
+        p.add(s, phi(s) * rng.lognormal(0.0, 0.1))
+    assert (p.a, p.b) == (1.0, 0.0)
+    assert float(p.dphi(1.04e6)) == pytest.approx(-L / 1.04e6**2)
+    for s in rng.uniform(2e4, 1e6, 100):
+        p.add(s, phi(s) * rng.lognormal(0.0, 0.02))
+    assert p.a == pytest.approx(1.5, rel=0.05) and p.b == pytest.approx(0.001, rel=0.2)
+
+
 # ------------------------------------------------------------------------- W^l, W1, W on the single hop
 @pytest.mark.parametrize("utilities", [[ExpU(1e5)] * 3, [LogU()] * 3], ids=["exp", "log"])
 def test_W_single_hop_identical_loops_closed_form(single, utilities):

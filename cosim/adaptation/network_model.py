@@ -100,7 +100,7 @@ class ProfiledDelay(QueueDelay):
     the largest, a, b stay at the prior (the queue model): over a narrower range a·L/σ and b
     cannot be told apart. (A link a rerouting brought into a route, far below its MAC's knee,
     measures σ ≈ ĉ_l at every update; fitted anyway, nnls gave a = 1e-13 — a flat φ whose
-    φ' ≈ 0 lifted its flows' delay-price cap to 1e15 and μ_f to 1e12 for an update.)
+    φ' ≈ 0 lifted its flows' delay-price cap to 1e15 and μ_f to 1e12–1e13 for an update.)
     ``add`` refits each time (two parameters: cheap).
     """
 

@@ -180,7 +180,7 @@ def build(experiment: Experiment, pairs: list[tuple[FMUModel, FMUModel]], trace:
             controller = WaveControllerNode(*controller_args, side=ControllerSide(b, loop.wave.fill), port=controller_port,
                                             n_states=controller_ep.lti.A.shape[0])
         else:
-            plant, controller = PlantNode(*plant_args), ControllerNode(*controller_args)
+            plant, controller = PlantNode(*plant_args), ControllerNode(*controller_args, step_average=controller_ep.step_average)
         control.receiver = rti.join(plant)
         sensor.receiver = rti.join(controller)
     if events and not check_only:

@@ -151,7 +151,15 @@ class PlantNode:
 
 
 class ControllerNode:
-    """The controller FMU (IPESH by its step-averaged output); node ``flow_out.src``."""
+    """The controller FMU; node ``flow_out.src``.
+
+    What it sends at t_k is a function of what it received up to t_k: with
+    ``step_average`` the output after stepping over [t_k, t_k + T_k] with e_k held — the
+    step average of an FMU that reports it (the built-in's ``y_avg``: the IPESH output
+    u_k = C_d x_k + D_d e_k); otherwise the output read after setting e_k and before the
+    step, u_k = y(t_k) = C x_k + D e_k (the zero-order-hold controller). Reading any other
+    FMU's output after its step would use x_{k+1}: one step ahead of time.
+    """
 
     def __init__(
         self,
@@ -162,10 +170,12 @@ class ControllerNode:
         clock: SamplingClock,
         reference: ReferenceSignal,
         control_flow: Flow,
+        step_average: bool = True,
     ) -> None:
         self.name = name
         self.rti, self.network, self.model, self.clock = rti, network, model, clock
         self.reference, self.flow = reference, control_flow
+        self.step_average = step_average
         self._next: Time = (0.0, CONTROL)
         self._seq = 0
         self._sample = 0.0
@@ -184,8 +194,14 @@ class ControllerNode:
         T = self.clock.instant(t)
         model = self.model
         model.u[0] = self.reference(t, self.clock.k) - self._sample
-        model.step(t, T)
-        self.rti.send(self.network, Packet(self.flow, self._seq, t, model.y[0]), time)
+        if self.step_average:
+            model.step(t, T)
+            u = model.y[0]
+        else:
+            model.set_inputs(t)
+            u = model.y[0]
+            model.step(t, T)
+        self.rti.send(self.network, Packet(self.flow, self._seq, t, u), time)
         self._seq += 1
         self._next = (self.clock.next_t, CONTROL)
 

@@ -50,6 +50,11 @@ class ResolvedEndpoint:
     where: str = ""
     role: str = "plant"
     probe: bool = False  # wave variables measure the IPESH response on the FMU (its state unknown)
+    output_timing: str = "before_step"  # a controller's u_k: read before its step, or its step average after
+
+    @property
+    def step_average(self) -> bool:
+        return self.output_timing == "step_average"
 
     @property
     def third_party(self) -> bool:
@@ -80,8 +85,10 @@ def resolve(spec: Endpoint, where: str, role: str) -> ResolvedEndpoint:
                 raise ConfigError(f"{where}.disturbance: model {spec.fmu!r} has no disturbance input (set parameters.Bw)")
             dist = spec.disturbance.input or "w[1]"
         states = tuple(f"x[{j + 1}]" for j in range(lti.A.shape[0]))
-        return ResolvedEndpoint(path, start, spec.input or "u[1]", spec.output or default_out, dist, lti,
-                                spec.input_scale, spec.output_scale, states, spec, where, role)
+        output = spec.output or default_out
+        timing = output_timing(spec, where, role, "step_average" if output.startswith("y_avg") else "before_step")
+        return ResolvedEndpoint(path, start, spec.input or "u[1]", output, dist, lti,
+                                spec.input_scale, spec.output_scale, states, spec, where, role, output_timing=timing)
 
     path = Path(spec.fmu).expanduser()
     if path.suffix.lower() != ".fmu":
@@ -99,7 +106,19 @@ def resolve(spec: Endpoint, where: str, role: str) -> ResolvedEndpoint:
         dist = spec.disturbance.input
     check_variables(path, spec, where, dist)
     return ResolvedEndpoint(path, dict(spec.parameters), spec.input, spec.output, dist, None,
-                            spec.input_scale, spec.output_scale, tuple(spec.states or ()), spec, where, role)
+                            spec.input_scale, spec.output_scale, tuple(spec.states or ()), spec, where, role,
+                            output_timing=output_timing(spec, where, role, "before_step"))
+
+
+def output_timing(spec: Endpoint, where: str, role: str, default: str) -> str:
+    """``spec.output_timing`` with ``auto`` resolved; a plant is always sampled before its step."""
+    timing = getattr(spec, "output_timing", "auto")
+    if timing == "auto":
+        return default if role == "controller" else "before_step"
+    if role == "plant" and timing != "before_step":
+        raise ConfigError(f"{where}.output_timing: a plant's output is sampled at t_k, before its step; "
+                          f"{timing} applies to controllers only")
+    return timing
 
 
 def check_variables(path: Path, spec: Endpoint, where: str, disturbance: str | None) -> None:

@@ -113,6 +113,12 @@ class Endpoint(Strict):
     has no model exchange), ``linearization`` how its LTI model is found; ``isolate``
     runs the FMU in a separate process, so that a crash of its native code fails the run
     with a message instead of taking the co-simulation down.
+
+    ``output_timing`` says what a controller's output at t_k is: ``before_step`` — read
+    after setting e_k and before stepping, u_k = y(t_k) (the causal zero-order hold; the
+    default for a third-party FMU), or ``step_average`` — read after stepping over
+    [t_k, t_k + T_k], for an FMU whose output is its step average (the IPESH output; the
+    built-in controller's ``y_avg``). A plant's output is always sampled before its step.
     """
 
     fmu: str
@@ -127,6 +133,7 @@ class Endpoint(Strict):
     node: str | None = None
     disturbance: Disturbance | None = None
     isolate: bool = False
+    output_timing: Literal["auto", "before_step", "step_average"] = "auto"
 
     @model_validator(mode="after")
     def _scales_nonzero(self) -> "Endpoint":

@@ -259,7 +259,11 @@ def run_experiment(
 
         recorded = load_recorded_network(network_from, experiment)
     with ExitStack() as stack:
-        pairs = load_models(experiment, stack)
+        try:
+            pairs = load_models(experiment, stack)
+        except SimulationError as e:  # an isolated FMU's process died while loading or linearizing it
+            _failed_before_start(experiment, out, e)
+            raise
         build(experiment, pairs, None, check_only=True, network_from=recorded)  # every network error surfaces before `out` is touched
         out.parent.mkdir(parents=True, exist_ok=True)
         work = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
@@ -319,6 +323,18 @@ def run_experiment(
     if raised is not None:
         raise raised
     return report
+
+
+def _failed_before_start(experiment: Experiment, out: Path, error: SimulationError) -> None:
+    """``out`` holds a whole failed run when an FMU died before the co-simulation started:
+    ``report.json`` with the status, the error (naming the endpoint and the phase) and no loops."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
+    os.chmod(work, 0o777 & ~umask())
+    report = {**report_header(experiment.model_dump(mode="json")), "status": "failed", "error": str(error),
+              "simulated": 0.0, "loops": []}
+    (work / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+    _replace(work, out)
 
 
 def simulate(scenario: Scenario, duration: float, progress: bool = True) -> None:

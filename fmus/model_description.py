@@ -72,7 +72,8 @@ def variables() -> tuple[Variable, ...]:
         V.append(Variable(name, c["VR_" + name.upper()], "Integer", "parameter", "fixed", 1, desc, lo, hi))
     V.append(Variable("fault_kind", c["VR_FAULT_KIND"], "Integer", "parameter", "fixed", 0,
                       "injected fault: 0 none, 1 doStep error, 2 doStep discard, 3 NaN outputs, "
-                      "4 abort process (SIGABRT), 5 getting outputs fails, 6 SIGSEGV", 0, 6))
+                      "4 abort process (SIGABRT), 5 getting outputs fails, 6 SIGSEGV, 7 SIGSEGV at the end of "
+                      "initialization, 8 doStep asks to terminate", 0, 8))
     V.append(Variable("fault_time", c["VR_FAULT_TIME"], "Real", "parameter", "fixed", -1.0,
                       "fault applies to doSteps starting at t >= fault_time (negative: never)"))
 

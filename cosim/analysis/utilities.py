@@ -10,7 +10,7 @@ import numpy as np
 
 from cosim.control.sampled_loop import LoopError
 from cosim.control.utility import LoopUtility, TableUtility
-from cosim.errors import ConfigError, CosimError
+from cosim.errors import ConfigError, CosimError, SimulationError
 
 
 def loop_utility(experiment, i: int, **options: Any):
@@ -40,10 +40,10 @@ def loop_utility(experiment, i: int, **options: Any):
             ep = resolve(spec, f"{where}.{role}", role)
         except CosimError as e:
             raise ConfigError(f"{e} (the utility function needs an LTI model of this third-party FMU)") from None
-        check_sampling(ep, loop.sampling.policy, f"{where}.sampling.policy")
+        check_sampling(ep, loop.sampling.policy, f"{where}.sampling", loop.sampling.phase)
         try:
             lti[role] = linear_model(ep).lti
-        except ConfigError:
+        except (ConfigError, SimulationError):  # SimulationError: an isolated FMU's process died
             raise
         except Exception as e:
             raise ConfigError(f"{where}.{role}.fmu: the utility function needs an LTI model of {spec.fmu!r} and "

@@ -207,7 +207,8 @@ class ControllerNode:
 
 
 class _Port:
-    """The IPESH affine response of a built-in LTI endpoint, as plain floats per T.
+    """The IPESH affine response of an endpoint whose linear model and state are known, as
+    plain floats per T (the plant's :meth:`response` is what :class:`_ProbePort` measures).
 
     Over the step starting at t_k with input u and disturbance w held, the step-averaged
     output is ȳ = C_d x(k) + D_d u + D_dw w (SISO); this gives (C_d row, D_d, D_dw).
@@ -240,40 +241,28 @@ class _Port:
             hit = self._cache[T] = (cd.tolist(), dd, ddw, c)
         return hit
 
+    def response(self, model, t: float, T: float, w: float | None) -> tuple[float, float]:
+        """(a, d) of ȳ = a + d·u over the coming step, from the state the model outputs
+        after its first output (y, x[1..n]) and the held disturbance ``w``."""
+        cd, d, ddw, a = self.at(T)
+        if w is not None:
+            a += ddw * w
+        y = model.y
+        for i in range(len(cd)):
+            a += cd[i] * y[1 + i]
+        return a, d
+
 
 class _ProbePort:
     """The IPESH response of a plant whose state is unknown (a co-simulation FMU identified
-    as a black box), measured on the FMU: from its saved state, the output averaged over
-    the coming step (trapezoid over ``substeps`` sub-steps) with τ = 0 and with τ = 1, then
-    the state restored. ȳ = a_p + d_p τ is then exact for an affine plant, up to the
-    trapezoid's O((T/substeps)²)."""
+    as a black box), measured on the FMU itself by
+    :meth:`cosim.fmu.instance.FMUModel.probe_response` from a saved state."""
 
     def __init__(self, substeps: int = 8) -> None:
         self.substeps = substeps
 
     def response(self, model, t: float, T: float, w: float | None) -> tuple[float, float]:
-        y = model.y
-        y_now = y[0]
-        state = model.save_state()
-        try:
-            averages = []
-            for tau in (0.0, 1.0):
-                model.restore_state(state)
-                model.u[0] = tau
-                if w is not None:
-                    model.u[1] = w
-                model.set_inputs(t)
-                h, total, prev = T / self.substeps, 0.0, y[0]
-                for j in range(self.substeps):
-                    model.step(t + j * h, h)
-                    total += (prev + y[0]) / 2
-                    prev = y[0]
-                averages.append(total / self.substeps)
-            model.restore_state(state)
-        finally:
-            model.free_state(state)
-        y[0] = y_now  # the buffer as the FMU's restored state gives it
-        return averages[0], averages[1] - averages[0]
+        return model.probe_response(t, T, w, self.substeps)
 
 
 class WavePlantNode(PlantNode):
@@ -288,7 +277,6 @@ class WavePlantNode(PlantNode):
     def __init__(self, *args, side, port: _Port, n_states: int, **kwargs) -> None:
         super().__init__(*args, **kwargs)
         self.side, self.port, self.n = side, port, n_states
-        self.probe = isinstance(port, _ProbePort)
         self._next = (0.0, ACTUATE)
 
     def receive(self, packet: Packet, time: Time) -> None:
@@ -302,13 +290,7 @@ class WavePlantNode(PlantNode):
         model = self.model
         y = model.y
         w = self.noise.held_value(t, T) if self.has_disturbance else 0.0
-        if self.probe:
-            a_p, dp = self.port.response(model, t, T, w if self.has_disturbance else None)
-        else:
-            cd, dp, ddw, c = self.port.at(T)
-            a_p = ddw * w + c
-            for i in range(self.n):
-                a_p += cd[i] * y[1 + i]
+        a_p, dp = self.port.response(model, t, T, w if self.has_disturbance else None)
         tau, _, v_p = self.side.step(a_p, dp, None, T)
         model.u[0] = tau
         if self.has_disturbance:

@@ -33,6 +33,7 @@ from cosim.fmu.description import (SIGNAL_TYPES, _first_line, _layout, _lookup, 
                                    check_start_value, element, extract_archive, flat_index, read_fmu)
 
 STATUS = ["OK", "Warning", "Discard", "Error", "Fatal", "Pending"]
+EVENT_ITERATIONS = 1000  # passes of an event iteration before it counts as not converging
 
 
 class FMUModel:
@@ -57,8 +58,10 @@ class FMUModel:
         rtol: float = 1e-8,
         kind: str = "auto",
         tolerance: float | None = None,
+        rollback: bool = False,
     ) -> None:
         path = Path(path)
+        self.rollback = rollback  # states may be restored to before a step (the wave port's probe)
         self.label = label or path.stem
         where = where or self.label
         md = read_fmu(path, where)
@@ -128,12 +131,14 @@ class FMUModel:
         self._c = c
         if self.fmi_version.startswith("2"):
             self._set, self._get, self._do = dll.fmi2SetReal, dll.fmi2GetReal, dll.fmi2DoStep
-            self._step_args: tuple = (1,)  # noSetFMUStatePriorToCurrentPoint
+            # noSetFMUStatePriorToCurrentPoint: promised only when nothing will roll the state back
+            self._step_args: tuple = (0 if self.rollback else 1,)
         else:
             self._set, self._get, self._do = dll.fmi3SetFloat64, dll.fmi3GetFloat64, dll.fmi3DoStep
+            # eventHandlingNeeded (no event mode: instantiated with eventModeUsed false), terminateSimulation, earlyReturn
             self._flags = [ctypes.c_bool() for _ in range(3)]
             self._last_time = ctypes.c_double()
-            self._step_args = (True, *[ctypes.byref(f) for f in self._flags], ctypes.byref(self._last_time))
+            self._step_args = (not self.rollback, *[ctypes.byref(f) for f in self._flags], ctypes.byref(self._last_time))
         if self._in_pos is not None:  # the arrays' other elements keep the values the FMU starts with
             self._check(self._get(c, self._in_vr, self._in_nvr, self._in_buf, self._in_nval), "get inputs", 0.0)
             for j, p in enumerate(self._in_pos):
@@ -281,6 +286,7 @@ class FMUModel:
             get_z=fmu.getEventIndicators, get_nominals=fmu.getNominalsOfContinuousStates, set_time=fmu.setTime,
             input=_HeldInput(), startTime=0.0, relativeTolerance=rtol, maxNumSteps=100000)
         self._dx = (ctypes.c_double * max(1, self.n_states))()
+        self._pushed = list(self._get(list(self._in_vr))) if fmi2 else list(self._get(list(self._in_vr), self._in_nval))
         self._read_outputs(0.0)
         self._raw_step = self._me_step
 
@@ -288,12 +294,15 @@ class FMUModel:
         """Event mode until the discrete states settle; remembers the next time event."""
         fmu = self._slave
         update = fmu.newDiscreteStates if self.fmi_version.startswith("2") else fmu.updateDiscreteStates
-        for _ in range(1000):
+        for _ in range(EVENT_ITERATIONS):
             needed, terminate, _, _, defined, next_time = update()
             if terminate:
                 raise SimulationError(f"{self.label}: the FMU asked to terminate at t={t:.6g} s{self._last_log()}")
             if not needed:
                 break
+        else:
+            raise SimulationError(f"{self.label}: the event iteration at t={t:.6g} s did not converge: the discrete "
+                                  f"states still changed after {EVENT_ITERATIONS} passes{self._last_log()}")
         self._next_event = next_time if defined else math.inf
 
     def _read_outputs(self, t: float) -> None:
@@ -316,12 +325,28 @@ class FMUModel:
         self._scatter_inputs()
         self._set(list(self._in_vr), list(self._in_buf))
 
+    def _apply_inputs(self, t: float) -> bool:
+        """ME, at a communication point t: inputs that changed jump there, so they are set in
+        event mode and the event iteration follows (as fmpy's own loop treats an input's
+        discontinuity; discrete inputs may only change in event mode). True if they changed."""
+        self._scatter_inputs()
+        values = list(self._in_buf)
+        if values == self._pushed:
+            return False
+        fmu = self._slave
+        fmu.enterEventMode()
+        self._set(list(self._in_vr), values)
+        self._pushed = values
+        self._event_iteration(t)
+        fmu.enterContinuousTimeMode()
+        return True
+
     def _me_step(self, t: float, h: float) -> None:
         """Hold ``u`` and integrate from ``t`` to ``t + h`` with CVode, through events."""
         fmu, solver = self._slave, self._solver
         try:
             fmu.setTime(t)
-            self._push_inputs()
+            self._apply_inputs(t)
             solver.reset(t)  # the held input jumps at t
             end, time = t + h, t
             while time < end - 1e-12 * max(1.0, abs(end)):
@@ -361,6 +386,8 @@ class FMUModel:
         # the variables each call takes, for the message
         names = (f"{names[0]}({', '.join(self.input_names)})", names[1], f"{names[2]}({', '.join(self.output_names)})")
         extra = self._step_args
+        terminate, early = (None, None) if fmi2 else (self._flags[1], self._flags[2])
+        stopped = self._stopped
 
         def step(t: float, h: float) -> None:
             """Set ``u``, advance from ``t`` by ``h`` seconds, read ``y``."""
@@ -368,8 +395,8 @@ class FMUModel:
             if s > 1:
                 fail(names[0], s, t)
             s = do(c, t, h, *extra)
-            if s > 1:
-                fail(names[1], s, t)
+            if s > 1 or (not fmi2 and (terminate.value or early.value)):
+                stopped(names[1], s, t, h)
             s = get(c, out_vr, ny, y) if fmi2 else get(c, out_vr, ny, y, ny_val)
             if s > 1:
                 fail(names[2], s, t + h)
@@ -386,6 +413,55 @@ class FMUModel:
             gather()
 
         return step
+
+    def _stopped(self, call: str, status: int, t: float, h: float) -> None:
+        """doStep did not complete [t, t + h]: the FMU asked to terminate (FMI 3's
+        terminateSimulation; FMI 2's Discard with fmi2Terminated), returned early
+        (earlyReturn, though not allowed at instantiation), or failed."""
+        if self.fmi_version.startswith("2"):
+            if status == 2:
+                flag = ctypes.c_int()
+                if self._slave.dll.fmi2GetBooleanStatus(self._c, 3, ctypes.byref(flag)) == 0 and flag.value:  # fmi2Terminated
+                    raise SimulationError(f"{self.label}: the FMU asked to terminate the simulation at t={t:.6g} s "
+                                          f"(fmi2DoStep returned Discard, fmi2Terminated){self._last_log()}")
+        elif self._flags[1].value:
+            raise SimulationError(f"{self.label}: the FMU asked to terminate the simulation at t={t:.6g} s "
+                                  f"(fmi3DoStep terminateSimulation){self._last_log()}")
+        elif self._flags[2].value:
+            raise SimulationError(f"{self.label}: fmi3DoStep returned early at t={self._last_time.value:.6g} s of "
+                                  f"[{t:.6g}, {t + h:.6g}] s, though instantiated without earlyReturnAllowed{self._last_log()}")
+        self._fail(call, status, t)
+
+    def probe_response(self, t: float, T: float, w: float | None, substeps: int = 8) -> tuple[float, float]:
+        """The IPESH response ȳ = a + d·τ of the coming step [t, t + T] measured on the FMU:
+        from its saved state, the output averaged over the step (trapezoid over ``substeps``
+        sub-steps) with the input τ = 0 and τ = 1 (and ``w`` on the second input), then the
+        state restored. Exact for an affine plant up to the trapezoid's O((T/substeps)²).
+        Needs ``rollback`` (doStep then promises nothing about restoring states)."""
+        if not self.rollback:
+            raise FMUError(f"{self.label}: probing the response restores the FMU's state: load it with rollback=True")
+        y = self.y
+        y_now = y[0]
+        state = self.save_state()
+        try:
+            averages = []
+            for tau in (0.0, 1.0):
+                self.restore_state(state)
+                self.u[0] = tau
+                if w is not None:
+                    self.u[1] = w
+                self.set_inputs(t)
+                h, total, prev = T / substeps, 0.0, y[0]
+                for j in range(substeps):
+                    self.step(t + j * h, h)
+                    total += (prev + y[0]) / 2
+                    prev = y[0]
+                averages.append(total / substeps)
+            self.restore_state(state)
+        finally:
+            self.free_state(state)
+        y[0] = y_now  # the buffer as the FMU's restored state gives it
+        return averages[0], averages[1] - averages[0]
 
     def save_state(self):
         """The FMU's whole state (fmi2GetFMUstate / fmi3GetFMUState), for :meth:`restore_state`."""
@@ -422,7 +498,8 @@ class FMUModel:
             for i in range(1, self._nu):
                 raw_u[i] = self.u[i]
         if self.kind == "ME":
-            self._push_inputs()
+            self._slave.setTime(t)
+            self._apply_inputs(t)
             self._pull_outputs()
         else:
             self._scatter_inputs()

@@ -33,7 +33,7 @@ from typing import Any, Sequence
 from cosim.errors import CosimError, FMUError, SimulationError
 
 _LEN = struct.Struct("<I")
-_STEP, _SET, _QUIT = b"S", b"I", b"Q"
+_STEP, _SET, _PROBE, _QUIT = b"S", b"I", b"P", b"Q"
 _OK, _ERR = b"K", b"E"
 _ERRORS = {"FMUError": FMUError, "SimulationError": SimulationError}
 
@@ -53,6 +53,7 @@ class IsolatedFMU:
         output_scale: float = 1.0,
         rtol: float = 1e-8,
         kind: str = "auto",
+        rollback: bool = False,
     ) -> None:
         from cosim.fmu.description import read_fmu
 
@@ -67,9 +68,9 @@ class IsolatedFMU:
             self._start()
             args = dict(path=str(path.resolve()), inputs=list(inputs), outputs=list(outputs),
                         start_values=start_values or {}, label=self.label, where=where,
-                        input_scale=input_scale, output_scale=output_scale, rtol=rtol, kind=kind)
+                        input_scale=input_scale, output_scale=output_scale, rtol=rtol, kind=kind, rollback=rollback)
             self._send_message(args)
-            info = self._receive_message("loading the FMU", 0.0)
+            info = self._receive_message("instantiation", None)
             self.fmi_version, self.kind = info["fmi_version"], info["kind"]
             self.input_scale, self.output_scale = info["input_scale"], info["output_scale"]
             self.input_names, self.output_names = info["inputs"], info["outputs"]
@@ -83,7 +84,7 @@ class IsolatedFMU:
         self._answer_size = 1 + 8 * self._ny
         self.step = self._bind_step()
 
-    def _start(self) -> None:
+    def _start(self, mode: str = "fmu") -> None:
         to_child_r, to_child_w = os.pipe()
         from_child_r, from_child_w = os.pipe()
         env = dict(os.environ, TMPDIR=self._tmpdir)
@@ -91,7 +92,7 @@ class IsolatedFMU:
         env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
         try:
             self._proc = subprocess.Popen(
-                [sys.executable, "-m", "cosim.fmu.isolated", str(to_child_r), str(from_child_w), str(os.getpid())],
+                [sys.executable, "-m", "cosim.fmu.isolated", str(to_child_r), str(from_child_w), str(os.getpid()), mode],
                 pass_fds=(to_child_r, from_child_w), env=env, stdin=subprocess.DEVNULL,
                 stdout=self._log, stderr=self._log, close_fds=True)
         except OSError as e:
@@ -126,6 +127,16 @@ class IsolatedFMU:
     def set_inputs(self, t: float) -> None:
         """Write ``u`` to the FMU without stepping (outputs with direct feedthrough follow)."""
         self._call(_SET, t, 0.0, "set inputs")
+
+    def probe_response(self, t: float, T: float, w: float | None, substeps: int = 8) -> tuple[float, float]:
+        """:meth:`cosim.fmu.instance.FMUModel.probe_response`, in the child (its saved state stays there)."""
+        values = [float(substeps)] + ([w] if self._nu > 1 else [])
+        values += [0.0] * (self._nu - len(values))
+        try:
+            os.write(self._w, self._request.pack(_PROBE, t, T, *values))
+        except OSError:
+            self._died("the wave port's probe", t)
+        return self._receive_message("the wave port's probe", t)
 
     def _call(self, op: bytes, t: float, h: float, what: str) -> None:
         try:
@@ -165,12 +176,12 @@ class IsolatedFMU:
             n -= len(chunk)
         return b"".join(parts)
 
-    def _send_message(self, obj) -> None:
+    def _send_message(self, obj, what: str = "instantiation") -> None:
         data = pickle.dumps(obj)
         try:
             os.write(self._w, _LEN.pack(len(data)) + data)
         except OSError:
-            self._died("loading the FMU", 0.0)
+            self._died(what, None)
 
     def _receive_message(self, what: str, t: float):
         tag = self._read_exactly(1, what, t)
@@ -199,7 +210,8 @@ class IsolatedFMU:
         else:
             how = f"exit code {code}"
         last = self._last_words()
-        raise SimulationError(f"{self.label}: the FMU process died ({how}) during {what} at t={t:.6g} s"
+        when = f" at t={t:.6g} s" if t is not None else ""
+        raise SimulationError(f"{self.label}: the FMU process died ({how}) during {what}{when}"
                               + (f" ({last})" if last else ""))
 
     def _last_words(self) -> str:
@@ -254,6 +266,22 @@ class IsolatedFMU:
             pass
 
 
+def call_isolated(function, label: str, what: str, **kwargs):
+    """``function(**kwargs)`` (a module-level function of the FMU layer, whose arguments and
+    result pickle) in a child process: a crash of the FMU's native code there raises
+    :class:`SimulationError` naming ``label`` and ``what`` (e.g. ``linearization``) here."""
+    child = IsolatedFMU.__new__(IsolatedFMU)
+    child.label, child._proc, child._closed = label, None, False
+    child._tmpdir = tempfile.mkdtemp(prefix="cosim-fmu-")
+    child._log = tempfile.TemporaryFile(dir=child._tmpdir)
+    try:
+        child._start("call")
+        child._send_message((function.__module__, function.__name__, kwargs), what)
+        return child._receive_message(what, None)
+    finally:
+        child.close()
+
+
 # ---------------------------------------------------------------------- the child
 
 
@@ -269,7 +297,7 @@ def _die_with_parent(parent: int) -> None:
         os._exit(1)
 
 
-def _child(r: int, w: int, parent: int) -> None:
+def _child(r: int, w: int, parent: int, mode: str = "fmu") -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
     _die_with_parent(parent)
 
@@ -289,6 +317,20 @@ def _child(r: int, w: int, parent: int) -> None:
 
     (n,) = _LEN.unpack(read_exactly(_LEN.size))
     args = pickle.loads(read_exactly(n))
+    if mode == "call":  # one function of the FMU layer (a linearization), its result sent back
+        import importlib
+
+        module, name, kwargs = args
+        try:
+            result = getattr(importlib.import_module(module), name)(**kwargs)
+        except CosimError as e:
+            send(_ERR, (type(e).__name__, str(e)))
+            return
+        except Exception as e:
+            send(_ERR, ("FMUError", f"{kwargs.get('where', name)}: {name} failed: {type(e).__name__}: {e}"))
+            return
+        send(_OK, result)
+        return
     from cosim.fmu.instance import FMUModel
 
     try:
@@ -323,6 +365,9 @@ def _child(r: int, w: int, parent: int) -> None:
         try:
             if op == _STEP:
                 step(t, h)
+            elif op == _PROBE:
+                send(_OK, model.probe_response(t, h, values[1] if nu > 1 else None, int(values[0])))
+                continue
             else:
                 set_inputs(t)
         except CosimError as e:
@@ -336,4 +381,4 @@ def _child(r: int, w: int, parent: int) -> None:
 
 
 if __name__ == "__main__":
-    _child(int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]))
+    _child(int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), *sys.argv[4:5])

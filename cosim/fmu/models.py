@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from cosim.errors import ConfigError, CosimError, FMUError
+from cosim.errors import ConfigError, CosimError, FMUError, SimulationError
 from cosim.scenario.experiment import Endpoint
 from cosim.control.lti import LTI
 
@@ -147,28 +147,49 @@ def check_variables(path: Path, spec: Endpoint, where: str, disturbance: str | N
         check_start_value(var, value, f"{where}.parameters.{name}", path.name, variables, structural)
 
 
-def check_sampling(ep: ResolvedEndpoint, policy: str, where: str) -> None:
-    """Adaptive sampling changes the communication step: refuse an FMU that cannot take it."""
-    if policy != "adaptive" or not ep.third_party:
+def check_sampling(ep: ResolvedEndpoint, policy: str, where: str, phase=0.0) -> None:
+    """A co-simulation FMU that cannot vary its communication step gets one step size: refuse
+    adaptive sampling (the step changes every update) and a phase (the first step is T + φ).
+    ``where`` is the loop's ``sampling`` field path."""
+    if not ep.third_party or (policy != "adaptive" and phase in ("aligned", 0, 0.0)):
         return
     from cosim.fmu.description import read_fmu
 
     md = read_fmu(ep.path, f"{ep.where}.fmu")
     cs = md.coSimulation
-    if cs is not None and not cs.canHandleVariableCommunicationStepSize:
-        raise ConfigError(f"{where}: {ep.path.name} declares canHandleVariableCommunicationStepSize=false, but "
+    if cs is None or cs.canHandleVariableCommunicationStepSize:
+        return
+    if policy == "adaptive":
+        raise ConfigError(f"{where}.policy: {ep.path.name} declares canHandleVariableCommunicationStepSize=false, but "
                           f"sampling.policy adaptive changes the step every update; use sampling.policy: fixed "
                           f"(or re-export the FMU with variable step support)")
+    raise ConfigError(f"{where}.phase: {ep.path.name} declares canHandleVariableCommunicationStepSize=false, but a "
+                      f"phase makes the loop's first step T + φ; use sampling.phase: aligned")
 
 
 def linear_model(ep: ResolvedEndpoint):
-    """The :class:`cosim.fmu.linearize.Linearization` of a third-party endpoint (cached)."""
+    """The :class:`cosim.fmu.linearize.Linearization` of a third-party endpoint (cached); with
+    ``isolate`` computed in a process of its own, as every other call into that FMU."""
     from cosim.fmu.linearize import linearize
 
-    spec = ep.spec
-    o = spec.linearization
-    return linearize(ep.path, ep.input, ep.output, ep.disturbance_input, ep.start_values, list(ep.states) or None,
-                     o.method, o.amplitude, o.step, o.samples, o.order, ep.input_scale, ep.output_scale, ep.where, o.about)
+    o = ep.spec.linearization
+    args = dict(path=str(ep.path), input=ep.input, output=ep.output, disturbance=ep.disturbance_input,
+                start_values=ep.start_values, states=list(ep.states) or None, method=o.method, amplitude=o.amplitude,
+                step=o.step, samples=o.samples, order=o.order, input_scale=ep.input_scale,
+                output_scale=ep.output_scale, where=ep.where, about=o.about)
+    if not ep.spec.isolate:
+        return linearize(**args)
+    from cosim.fmu.isolated import call_isolated
+
+    st = ep.path.stat()
+    key = (repr(sorted(args.items())), st.st_mtime_ns, st.st_size)
+    hit = _ISOLATED.get(key)
+    if hit is None:
+        hit = _ISOLATED[key] = call_isolated(linearize, ep.where, "linearization", **args)
+    return hit
+
+
+_ISOLATED: dict = {}  # isolated linearizations, as linearize caches its own
 
 
 def with_linear_model(ep: ResolvedEndpoint, why: str) -> ResolvedEndpoint:
@@ -184,6 +205,8 @@ def with_linear_model(ep: ResolvedEndpoint, why: str) -> ResolvedEndpoint:
                           f"step average IPESH needs: use a built-in controller or wave.enabled: false")
     try:
         lin = linear_model(ep)
+    except SimulationError:  # the isolated FMU's process died: a failed run, not bad input
+        raise
     except CosimError as e:
         raise ConfigError(f"{what}, and its linearization failed: {e}") from None
     if not lin.states and lin.method.startswith("model_exchange"):
@@ -198,9 +221,10 @@ def with_linear_model(ep: ResolvedEndpoint, why: str) -> ResolvedEndpoint:
             raise ConfigError(f"{what}: {ep.path.name} is co-simulation only, its states are unknown (identified as a "
                               f"black box) and it cannot save its state (canGetAndSetFMUstate=false) to measure the "
                               f"response; name them in {ep.where}.states, or set wave.enabled: false")
-        if ep.spec is not None and ep.spec.isolate:
-            raise ConfigError(f"{ep.where}.isolate: wave variables on a black-box plant measure its response by saving "
-                              f"and restoring the FMU's state, which an isolated FMU does not offer; set isolate: false")
+        if not cs.canHandleVariableCommunicationStepSize:
+            raise ConfigError(f"{what}: {ep.path.name} is a black box (its states are unknown) whose response is measured "
+                              f"in sub-steps of T/8, but it declares canHandleVariableCommunicationStepSize=false; name "
+                              f"its states in {ep.where}.states, or set wave.enabled: false")
         return dataclasses.replace(ep, lti=lin.lti, probe=True)
     return dataclasses.replace(ep, lti=lin.lti, states=lin.states)
 
@@ -216,7 +240,7 @@ def open_endpoint(loop, role: str, where: str):
 
     spec = getattr(loop, role)
     ep = resolve(spec, where, role)
-    check_sampling(ep, loop.sampling.policy, f"{where.rsplit('.', 1)[0]}.sampling.policy")
+    check_sampling(ep, loop.sampling.policy, f"{where.rsplit('.', 1)[0]}.sampling", loop.sampling.phase)
     inputs = [ep.input] + ([ep.disturbance_input] if ep.disturbance_input else [])
     outputs = [ep.output]
     if loop.wave.enabled:
@@ -225,12 +249,13 @@ def open_endpoint(loop, role: str, where: str):
     if getattr(spec, "isolate", False):  # in a process of its own: a crash there is a failed run here
         from cosim.fmu.isolated import IsolatedFMU as FMUModel  # noqa: F811
     model = FMUModel(ep.path, inputs, outputs, ep.start_values, label=f"{loop.name}.{role}", where=where,
-                     input_scale=ep.input_scale, output_scale=ep.output_scale)
+                     input_scale=ep.input_scale, output_scale=ep.output_scale, rollback=ep.probe)
     return model, ep
 
 
 FAULT_KINDS = {0: "none", 1: "doStep returns Error", 2: "doStep returns Discard", 3: "outputs become NaN",
-               4: "the process aborts (SIGABRT)", 5: "getting the outputs returns Error", 6: "the process crashes (SIGSEGV)"}
+               4: "the process aborts (SIGABRT)", 5: "getting the outputs returns Error", 6: "the process crashes (SIGSEGV)",
+               7: "the process crashes (SIGSEGV) as initialization ends", 8: "doStep asks to terminate the simulation"}
 
 
 def check_fault_parameter(key: str, value: Any, where: str) -> None:

@@ -319,8 +319,8 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
 {
     Inst *in = (Inst *)c;
     fmi2Status st;
-    (void)noSetFMUStatePriorToCurrentPoint;
     if (!check_phase(in, "fmi2DoStep", ALLOW(PH_STEP))) return fmi2Error;
+    if (noSetFMUStatePriorToCurrentPoint) lti_promise_no_rollback(&in->m, currentCommunicationPoint);
     st = core(in, lti_do_step(&in->m, currentCommunicationPoint, communicationStepSize));
     in->last_successful_time = in->m.s.t; /* unchanged on discard/error */
     return st;
@@ -362,7 +362,7 @@ fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boo
         log_msg((Inst *)c, fmi2Error, "fmi2GetBooleanStatus: only fmi2Terminated is provided");
         return fmi2Error;
     }
-    *value = fmi2False; /* a discarded step never asks the master to stop */
+    *value = ((Inst *)c)->m.terminated ? fmi2True : fmi2False; /* fault 'terminate' only */
     return fmi2OK;
 }
 

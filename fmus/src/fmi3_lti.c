@@ -570,7 +570,6 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
 {
     Inst *in = (Inst *)instance;
     fmi3Status st;
-    (void)noSetFMUStatePriorToCurrentPoint;
     *eventHandlingNeeded = fmi3False;
     *terminateSimulation = fmi3False;
     *earlyReturn = fmi3False;
@@ -578,7 +577,12 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
         *lastSuccessfulTime = in->m.s.t;
         return fmi3Error;
     }
+    if (noSetFMUStatePriorToCurrentPoint) lti_promise_no_rollback(&in->m, currentCommunicationPoint);
     st = core(in, lti_do_step(&in->m, currentCommunicationPoint, communicationStepSize));
     *lastSuccessfulTime = in->m.s.t; /* t + h on success, t on discard/error */
+    if (in->m.terminated) { /* asked to stop: said by the flag, the step itself is discarded */
+        *terminateSimulation = fmi3True;
+        st = fmi3OK;
+    }
     return st;
 }

@@ -18,7 +18,8 @@
 
 #define MAXN (3 * LTI_NX_MAX)
 
-static const char *const fault_names[] = {"none", "error", "discard", "nan", "abort", "get_error", "segv"};
+static const char *const fault_names[] = {"none", "error", "discard", "nan", "abort", "get_error", "segv",
+                                          "segv_init", "terminate"};
 
 /* ---------------------------------------------------------------- linear algebra
  * All matrices are dense row-major n x n with stride n. */
@@ -241,6 +242,7 @@ void lti_reset(LtiModel *m)
     memset(m, 0, sizeof *m);
     m->nx = m->nu = m->ny = m->nw = 1;
     m->fault_time = -1.0;
+    m->no_rollback_before = -1.0;
 }
 
 /* Locate a matrix/vector element by value reference. */
@@ -368,6 +370,12 @@ LtiStatus lti_exit_init(LtiModel *m)
         if (v < lo || v > hi)
             return fail(m, LTI_ERROR, "parameter %s = %d is out of range %d..%d", name, v, lo, hi);
     }
+    if (m->fault_kind == LTI_FAULT_SEGV_INIT) {
+        fprintf(stderr, "ncs_lti: injected fault 'segv_init' at the end of initialization\n");
+        fflush(stderr);
+        raise(SIGSEGV);
+        abort();
+    }
     memcpy(m->s.x, m->x0, sizeof m->x0);
     for (i = 0; i < LTI_NY_MAX; i++) m->s.y_avg[i] = i < m->ny ? output_y(m, i) : 0.0;
     memset(m->cache, 0, sizeof m->cache); /* A is frozen from now on */
@@ -379,6 +387,11 @@ LtiStatus lti_exit_init(LtiModel *m)
 
 /* relative tolerance for comparing times that are sums of step sizes */
 #define TIME_RTOL 1e-9
+
+void lti_promise_no_rollback(LtiModel *m, double t)
+{
+    if (t > m->no_rollback_before) m->no_rollback_before = t;
+}
 
 LtiStatus lti_do_step(LtiModel *m, double t_start, double h)
 {
@@ -406,6 +419,8 @@ LtiStatus lti_do_step(LtiModel *m, double t_start, double h)
         case LTI_FAULT_ABORT: fprintf(stderr, "ncs_lti: %s\n", m->msg); fflush(stderr); abort();
         case LTI_FAULT_SEGV: fprintf(stderr, "ncs_lti: %s\n", m->msg); fflush(stderr); raise(SIGSEGV); abort();
         case LTI_FAULT_GET_ERROR: m->s.nan_outputs = 2; break; /* step normally, outputs fail */
+        case LTI_FAULT_SEGV_INIT: break;
+        case LTI_FAULT_TERMINATE: m->terminated = 1; return LTI_DISCARD;
         default: m->s.nan_outputs = 1; break; /* LTI_FAULT_NAN: step normally */
         }
     }
@@ -491,6 +506,9 @@ LtiStatus lti_restore(LtiModel *m, const void *buf, size_t size)
     const LtiStatus st = lti_check_snapshot(m, buf, size);
     if (st != LTI_OK) return st;
     memcpy(&snap, buf, sizeof snap);
+    if (m->no_rollback_before >= 0.0 && snap.s.t < m->no_rollback_before - TIME_RTOL * (1.0 + m->no_rollback_before))
+        return fail(m, LTI_ERROR, "FMU state of t=%.17g restored after doStep promised noSetFMUStatePriorToCurrentPoint "
+                    "at t=%.17g", snap.s.t, m->no_rollback_before);
     /* the (E, F1, F2) cache is only valid while A is frozen */
     if (snap.s.running != m->s.running) memset(m->cache, 0, sizeof m->cache);
     m->s = snap.s;

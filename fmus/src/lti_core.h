@@ -71,9 +71,11 @@ enum {
     LTI_FAULT_NAN = 3,     /* step succeeds, outputs read NaN from then on */
     LTI_FAULT_ABORT = 4,   /* abort() the process (SIGABRT) */
     LTI_FAULT_GET_ERROR = 5, /* step succeeds, getting an output returns error from then on */
-    LTI_FAULT_SEGV = 6     /* raise SIGSEGV (the process dies as on a bad memory access) */
+    LTI_FAULT_SEGV = 6,    /* raise SIGSEGV (the process dies as on a bad memory access) */
+    LTI_FAULT_SEGV_INIT = 7, /* raise SIGSEGV when initialization ends (fault_time unused) */
+    LTI_FAULT_TERMINATE = 8  /* doStep asks the master to terminate the simulation */
 };
-#define LTI_FAULT_MAX LTI_FAULT_SEGV
+#define LTI_FAULT_MAX LTI_FAULT_TERMINATE
 
 /* Everything that changes during a run: this is the saved FMU state. */
 typedef struct {
@@ -97,6 +99,8 @@ typedef struct {
 typedef struct {
     int nx, nu, ny, nw, fault_kind;
     double fault_time;
+    int terminated;            /* LTI_FAULT_TERMINATE fired: the FMU asks the master to stop */
+    double no_rollback_before; /* doStep promised no fmiSetFMUState before this time (-1: none) */
     double A[LTI_NX_MAX][LTI_NX_MAX];
     double B[LTI_NX_MAX][LTI_NU_MAX];
     double Bw[LTI_NX_MAX][LTI_NW_MAX];
@@ -123,6 +127,8 @@ LtiStatus lti_exit_init(LtiModel *m);
 /* Advance from t_start (the master's communication point, which must equal
  * the FMU's time up to a relative 1e-9) by h > 0 (exact ZOH integration). */
 LtiStatus lti_do_step(LtiModel *m, double t_start, double h);
+/* doStep's noSetFMUStatePriorToCurrentPoint: no state from before t will be restored */
+void lti_promise_no_rollback(LtiModel *m, double t);
 
 /* FMU state snapshots: a flat, self-describing byte blob (serializable). */
 size_t lti_snapshot_size(void);

@@ -103,7 +103,7 @@ def test_a_controller_fault(tmp_path, temp_root):
 
 
 def test_fault_parameters_are_checked_before_the_run(tmp_path):
-    for plant, expected in (("{fault_kind: 7}", r"loops\.0\.plant\.parameters\.fault_kind: expected one of 0 none, 1 doStep"),
+    for plant, expected in (("{fault_kind: 9}", r"loops\.0\.plant\.parameters\.fault_kind: expected one of 0 none, 1 doStep"),
                             ("{fault_kind: 1.5}", r"fault_kind: expected one of"),
                             ("{fault_time: soon}", r"loops\.0\.plant\.parameters\.fault_time: expected a finite time")):
         text = EXPERIMENT.format(duration=1, level="off", fmi=2, isolate="false", plant=plant, controller="{}")

@@ -514,3 +514,14 @@ def test_fmi3_co_simulation_plant_through_cosim_run(fmus, tmp_path):
     bound = _bound(pendulum_lti(), PENDULUM_GAINS, 10, 0.3)
     print(f"pendulum (FMI 3 CS) dcf via cosim run: tracking error {err:.4g} (bound {bound:.4g})")
     assert report["status"] == "completed" and err < bound
+
+
+def test_fixed_step_fmu_refuses_a_phase(fmus):
+    """One communication step size for an FMU that declares it cannot vary it: a phase makes
+    the first step T + φ."""
+    plant = f"fmu: {fmus['fixed_step']}, input: tau, output: theta"
+    text = experiment_yaml(plant, kp=5, ki=10, period_ref=10, amplitude=0.2, T=0.02)
+    loop = parse_experiment(text.replace("period: 0.02", "period: 0.02, phase: 0.005"))[0].loops[0]
+    with pytest.raises(ConfigError, match=r"loops\.0\.sampling\.phase: .*canHandleVariableCommunicationStepSize=false.*"
+                                          r"use sampling.phase: aligned"):
+        open_endpoint(loop, "plant", "loops.0.plant")

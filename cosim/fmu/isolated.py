@@ -59,6 +59,7 @@ class IsolatedFMU:
 
         path = Path(path)
         self.label = label or path.stem
+        self.rollback = rollback
         read_fmu(path, where or self.label)  # the pre-run checks here: a bad FMU never gets a process
         self._proc = None
         self._closed = False

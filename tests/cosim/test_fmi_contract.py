@@ -130,3 +130,18 @@ def test_an_isolated_crash_in_any_phase_is_a_failed_run(tmp_path, lti_file, phas
     assert len(lines) == 1 and lines[0].startswith(f"cosim: error: {expected}"), proc.stderr
     report = json.loads((out / "report.json").read_text())
     assert report["status"] == "failed" and report["error"].startswith(expected)
+
+
+def test_every_kind_of_endpoint_offers_the_endpoint_interface(lti_file):
+    from cosim.fmu.endpoint import Endpoint
+    from cosim.fmu.instance import FMUModel
+    from cosim.fmu.isolated import IsolatedFMU
+
+    start = {**ROBOT}
+    for make in (lambda: FMUModel(lti_file, ["u[1]"], ["y[1]"], start),
+                 lambda: IsolatedFMU(lti_file, ["u[1]"], ["y[1]"], start, rollback=True)):
+        with make() as model:
+            assert isinstance(model, Endpoint)
+            model.u[0] = 1.0
+            model.step(0.0, 0.5)
+            assert model.y[0] == pytest.approx(0.3413 * 0.5, rel=1e-12)  # x' = u held: x = 0.5

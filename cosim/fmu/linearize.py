@@ -22,12 +22,13 @@ and the state of the FMU's: the b blocks read x from the named variables.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.linalg import logm
+from scipy.linalg import expm, logm
 
 from cosim.errors import FMUError
 from cosim.fmu.description import _first_line, read_fmu
@@ -47,6 +48,7 @@ class Linearization:
 
 _CACHE: dict[tuple, Linearization] = {}
 IDENTIFICATION_TOLERANCE = 1e-10
+ZERO_POLE = 1e-6  # |z| of a sampled pole that is no mode: log below −13.8/h
 
 
 def linearize(path: str | Path, input: str, output: str, disturbance: str | None = None,
@@ -351,8 +353,27 @@ def _fit_arx(y, U, order):
 
 
 def _continuous(Phi, Gam, h, where, name):
-    """A = log(Φ)/h, B = F1⁻¹ Γ; FMUError if Φ has no real logarithm (step too long)."""
-    L = logm(Phi)
+    """A = log(Φ)/h, B = F1⁻¹ Γ (F1 = ∫0^h e^{As} ds): the continuous model whose samples
+    under a held input are x(k+1) = Φ x(k) + Γ u(k).
+
+    A real A exists when no eigenvalue of Φ lies on the closed negative real axis; else an
+    FMUError saying which (z = 0: a state x(k+1) does not depend on; z < 0: a step longer
+    than the plant's fastest oscillation)."""
+    lam = np.linalg.eigvals(Phi)
+    axis = lam[(lam.real <= 0) & (np.abs(lam.imag) <= 1e-9 * np.maximum(np.abs(lam), 1e-300))]
+    if np.any(np.abs(axis) <= ZERO_POLE):
+        raise FMUError(f"{where}.linearization: the sampled model of {name} has a pole at z = 0 (a state that does "
+                       f"not move with the input, or a mode much faster than the step): name states that move, "
+                       f"or shorten linearization.step")
+    if len(axis):
+        raise FMUError(f"{where}.linearization: the sampled model of {name} has no real logarithm "
+                       f"(a pole on the negative real axis): shorten linearization.step")
+    with warnings.catch_warnings():  # the accuracy is checked here instead
+        warnings.simplefilter("ignore")
+        L = logm(Phi)
+    if not np.all(np.isfinite(L)) or np.max(np.abs(np.real(expm(L)) - Phi)) > 1e-8 * max(1.0, np.max(np.abs(Phi))):
+        raise FMUError(f"{where}.linearization: the sampled model of {name} (poles z = {np.round(lam, 6).tolist()}) "
+                       f"has no accurate logarithm: try another linearization.step")
     if np.iscomplexobj(L):
         if np.max(np.abs(L.imag)) > 1e-8 * max(1.0, np.max(np.abs(L.real))):
             raise FMUError(f"{where}.linearization: the sampled model of {name} has no real logarithm "

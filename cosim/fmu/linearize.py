@@ -10,11 +10,13 @@ FMU offers:
   states, named by its ModelStructure.
 * ``identification`` (co-simulation only): step the FMU with ``samples`` steps of
   ``step`` s, each input a random ±``amplitude`` around its start value, and fit by least
-  squares the sampled system x(k+1) = Φ x(k) + Γ u(k) + c. With the states named
-  (``states:`` in the YAML) x is read from those variables; otherwise an ARX model of the
-  output of the lowest order that fits (or ``order``) gives x in observer form. Then
-  A = log(Φ)/h, B = F1⁻¹ Γ (F1 = ∫0^h e^{As} ds: exact for a held input); C from
-  y(k) = C x(k) + c, D from the output's jump when the input is set without a step.
+  squares the sampled system x(k+1) = Φ x(k) + Γ u(k) + c. A step reads the output at its
+  end with its input still applied: y(k+1) = C x(k+1) + D u(k). D is the output's jump when
+  the input is set without a step. With the states named (``states:`` in the YAML) x is
+  read from those variables and C fitted to y(k+1) − D u(k); otherwise an ARX model of
+  y(k) − D u(k−1), its output and input orders the lowest that fit (see :func:`_fit_arx`),
+  gives x in observer form. Then A = log(Φ)/h, B = F1⁻¹ Γ (F1 = ∫0^h e^{As} ds: exact for a
+  held input).
 
 The result is in the loop's units (``input_scale``/``output_scale`` applied to B, C, D)
 and the state of the FMU's: the b blocks read x from the named variables.
@@ -48,6 +50,8 @@ class Linearization:
 
 _CACHE: dict[tuple, Linearization] = {}
 IDENTIFICATION_TOLERANCE = 1e-10
+ARX_MAX_ORDER = 6
+ARX_FIT = 1e-7  # relative residual of an exact ARX fit
 ZERO_POLE = 1e-6  # |z| of a sampled pole that is no mode: log below −13.8/h
 
 
@@ -297,8 +301,21 @@ def _identify(path, input, output, disturbance, start_values, states, amplitude,
         residual = max(residual, cres)
         label, names = "identification", states
     else:
-        Phi, Gam, C, residual, n = _fit_arx(y, dU, order)
-        label, names = f"identification (ARX, order {n})", []
+        name = Path(path).name
+        z = y.copy()
+        z[1:] -= D[0, 0] * dU[:, 0]  # C x(k): the output less the feedthrough the jump measured
+        if np.linalg.norm(z) <= 1e-9 * np.linalg.norm(y):
+            raise _static(where, name, input, output, D[0, 0])
+        a, b, residual = _fit_arx(z, dU, order)
+        Phi, Gam, C, d = _realize(a, b, where, name)
+        if Phi.shape[0] == 0:
+            raise _static(where, name, input, output, D[0, 0] + d[0])
+        D = D + d[0]  # the feedthrough the jump did not show (an FMU that updates outputs only in a step)
+        if disturbance and abs(d[1]) > 1e-6 * _markov_scale(Phi, Gam[:, 1], C, d[1])[0]:
+            raise FMUError(f"{where}.disturbance: {output} of {name} follows {disturbance} directly ({d[1]:.3g} per "
+                           f"unit within the step), and the model y = C x + D u has no such term: use a disturbance "
+                           f"input that acts through the plant's dynamics")
+        label, names = f"identification (ARX, order {Phi.shape[0]})", []
     A, B_all = _continuous(Phi, Gam, h, where, Path(path).name)
     if states:  # the drift at the start, from the free response's first step: x(h) − x(0) = F1 f_op
         _, F1, _ = integrals(A, h)
@@ -327,29 +344,111 @@ def _fit_state(X, U):
 
 
 def _fit_arx(y, U, order):
-    """y(k) = Σ a_i y(k−i) + Σ b_i u(k−i) + c, realized in observer canonical form."""
+    """The output's sampled model from the forced response (from rest) by least squares,
+
+        y(k) = Σ_{i=1}^{na} a_i y(k−i) + Σ_{i=1}^{nb} b_i u(k−i) + c,    1 ≤ nb ≤ na + 1,
+
+    y = b(q)/a(q) u with a(q) = 1 − Σ a_i q⁻ⁱ, b(q) = Σ b_i q⁻ⁱ (q⁻¹ the delay of a step).
+    ``y`` is the output less the feedthrough the jump measured, C x(k), so the held-input
+    samples of the plant have nb ≤ na; nb = na + 1 holds a feedthrough the jump missed (the
+    step's reading D u(k) is D q⁻¹ u in this form).
+
+    The orders are the data's: na the lowest, then nb the lowest at it, whose relative
+    residual ρ = ‖r‖ / ‖y − ȳ‖ is at most ``ARX_FIT`` (an exact fit to the precision of the
+    tightened solver); when none is (a nonlinear or noisy FMU, whose ρ falls slowly as the
+    extra terms fit the nonlinearity), the lowest within a factor 10 of the best ρ over
+    na ≤ ``ARX_MAX_ORDER``. ``order`` fixes na; nb is still the data's.
+
+    Returns a (na,), b (nb, number of inputs) and ρ.
+    """
     N, nu = U.shape
-    fits = []
-    for n in ([order] if order else range(1, 7)):
-        rows = range(n, N + 1)
-        cols = [[y[k - i] for k in rows] for i in range(1, n + 1)]
-        cols += [[U[k - i, j] for k in rows] for j in range(nu) for i in range(1, n + 1)]
+
+    def fit(na, nb):
+        rows = np.arange(max(na, nb), N + 1)
+        cols = [y[rows - i] for i in range(1, na + 1)] + [U[rows - i, j] for j in range(nu) for i in range(1, nb + 1)]
         M = np.column_stack(cols + [np.ones(len(rows))])
-        coef, residual = _lstsq(M, y[n:])
-        fits.append((n, coef, residual))
-        if order is None and residual < 1e-7:
-            break
-    best = min(r for _, _, r in fits)
-    # the lowest order within a factor 10 of the best fit (more only fits the nonlinearity)
-    n, coef, residual = next(f for f in fits if f[2] <= max(10 * best, 1e-7))
-    a = coef[:n]
+        coef, residual = _lstsq(M, y[rows])
+        return na, coef[:na], coef[na:na + nu * nb].reshape(nu, nb).T, residual
+
+    fits = []
+    for na in ([order] if order else range(1, ARX_MAX_ORDER + 1)):
+        for nb in range(1, na + 2):
+            fits.append(fit(na, nb))
+            if fits[-1][3] <= ARX_FIT:
+                return fits[-1][1], fits[-1][2], fits[-1][3]
+    best = min(f[3] for f in fits)
+    _, a, b, residual = next(f for f in fits if f[3] <= 10 * best)
+    return a, b, residual
+
+
+def _realize(a, b, where, name):
+    """(Φ, Γ, C, d) of b(q)/a(q) (see :func:`_fit_arx`) in observer form, in the step's
+    reading x(k+1) = Φ x(k) + Γ u(k), y(k+1) = C x(k+1) + d u(k).
+
+    In z, b(q)/a(q) = N(z)/P(z) with P(z) = zⁿ − Σ a_i zⁿ⁻ⁱ, N(z) = Σ b_i zⁿ⁻ⁱ,
+    n = max(na, nb). Trailing a_i below ``ZERO_POLE`` put m roots of P at z ≈ 0 — the padding
+    of a to nb = na + 1 puts one there, an ``order`` above the plant's more — which are no
+    modes of a continuous plant (their log is below −13.8/h). With P ≈ z^m Q, Q(0) ≠ 0,
+
+        N/P = Σ_{k<m} s_k z^{k−m} + R(z)/Q(z),    s_k the Taylor coefficients of N/Q at 0,
+
+    s_{m−1} z⁻¹ is the feedthrough d and the model keeps R/Q, of order n − m; dropping the
+    small a_i changes the response by O(ZERO_POLE). An s_k with k < m − 1 would be a delay
+    of m − k steps, which x' = A x + B u cannot hold (FMUError).
+    """
+    a, b = np.asarray(a, float), np.atleast_2d(np.asarray(b, float))
+    nu = b.shape[1]
+    n = max(len(a), b.shape[0])
+    a = np.r_[a, np.zeros(n - len(a))]
+    b = np.vstack([b, np.zeros((n - b.shape[0], nu))])
+    d = np.zeros(nu)
+    m = 0
+    while m < n and abs(a[n - 1 - m]) <= ZERO_POLE:
+        m += 1
+    if not m:
+        return (*_observer(a, b), d)
+    scale = _markov_scale(*_observer(a, b), d)
+    Q = np.r_[1.0, -a[:n - m]][::-1]  # ascending powers of z
+    kept = np.zeros((n - m, nu))
+    for j in range(nu):
+        N = b[::-1, j]
+        s = np.zeros(m)
+        for k in range(m):
+            s[k] = (N[k] - sum(Q[i] * s[k - i] for i in range(1, min(k, len(Q) - 1) + 1))) / Q[0]
+        late = np.flatnonzero(np.abs(s[:-1]) > 1e-6 * scale[j])
+        if len(late):
+            raise FMUError(f"{where}.linearization: the output of {name} answers its input {m - late[0]} steps of "
+                           f"linearization.step later: a delay, which an LTI model x' = A x + B u cannot hold")
+        kept[:, j] = (N - np.convolve(s, Q)[:n])[m:][::-1]
+        d[j] = s[-1]
+    return (*_observer(a[:n - m], kept), d)
+
+
+def _observer(a, b):
+    """Φ = [a | I; 0], Γ = b, C = e₁: x₁(k) = y(k) of y(k) = Σ a_i y(k−i) + Σ b_i u(k−i)."""
+    n = len(a)
     Phi = np.zeros((n, n))
     Phi[:, 0] = a
     Phi[: n - 1, 1:] = np.eye(n - 1)
-    Gam = np.column_stack([coef[n + j * n: n + (j + 1) * n] for j in range(nu)])
     C = np.zeros((1, n))
-    C[0, 0] = 1.0
-    return Phi, Gam, C, residual, n
+    if n:
+        C[0, 0] = 1.0
+    return Phi, np.array(b, float).reshape(n, -1), C
+
+
+def _markov_scale(Phi, Gam, C, d):
+    """max |h_k| of the impulse response h_1 = d + C Γ, h_k = C Φ^{k−1} Γ (k ≤ 2n + 2), per input."""
+    Gam = np.asarray(Gam, float).reshape(Phi.shape[0], -1)
+    x, h = Gam.copy(), np.abs(np.atleast_1d(d) + (C @ Gam).ravel())
+    for _ in range(2 * Phi.shape[0] + 1):
+        x = Phi @ x
+        h = np.maximum(h, np.abs((C @ x).ravel()))
+    return np.maximum(h, 1e-300)
+
+
+def _static(where, name, input, output, D):
+    return FMUError(f"{where}.linearization: {output} of {name} follows {input} with no dynamics "
+                    f"(y = {D:.6g} u within the step): a sampled loop needs a plant with dynamics")
 
 
 def _continuous(Phi, Gam, h, where, name):

@@ -302,6 +302,10 @@ def _identify(path, input, output, disturbance, start_values, states, amplitude,
         label, names = "identification", states
     else:
         name = Path(path).name
+        if np.max(np.abs(y)) <= 1e-12 * max(1.0, abs(float(Y[0, 0]))):
+            raise FMUError(f"{where}.linearization.amplitude: {output} of {name} did not move in {N} steps of {h:g} s "
+                           f"with {input} ±{amplitude:g} about its start (a quantized output or a dead zone): "
+                           f"raise linearization.amplitude or use an output that follows the input smoothly")
         z = y.copy()
         z[1:] -= D[0, 0] * dU[:, 0]  # C x(k): the output less the feedthrough the jump measured
         if np.linalg.norm(z) <= 1e-9 * np.linalg.norm(y):

@@ -95,6 +95,22 @@ def test_a_pole_at_z_zero_is_a_one_line_error_not_a_scipy_warning():
     assert str(e.value).startswith("loop1.plant.linearization: ") and "\n" not in str(e.value)
 
 
+@pytest.mark.skipif(not SHARED.is_dir(), reason="../shared/fmus is not here (a user's clone)")
+def test_a_quantized_20sim_output_is_a_one_line_error_not_a_scipy_warning():
+    """The 20-sim line follower's encoder counts whole steps of the wheel angle: the ±1e-3
+    excitation never moves it, and the identification says so instead of fitting y ≡ 0."""
+    path = SHARED / "more" / "20sim_unknown_cs_Body_Block.fmu"
+    if not path.is_file():
+        pytest.skip(f"{path.name} is not in ../shared/fmus/more")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(FMUError) as e:
+            lz.linearize(path, "servo_left_input", "encoder_left_output", method="identification", where="loop1.plant")
+    message = str(e.value)
+    assert message.startswith("loop1.plant.linearization.amplitude: encoder_left_output of 20sim_unknown_cs_Body_Block.fmu")
+    assert "did not move" in message and "\n" not in message
+
+
 def test_a_feedthrough_the_jump_does_not_show_is_found_in_the_data(monkeypatch):
     """An FMU that computes its outputs only in a step reads no jump when an input is set
     alone; y(k+1) = C x(k+1) + D u(k) still holds D, the residue of the ARX model at z = 0."""

@@ -64,19 +64,19 @@ def run_variant(task: dict[str, Any]) -> dict[str, Any]:
     return record
 
 
-_running = 0  # variants running in this process (the orphan watch of a pool worker reads it)
+_running = 0  # variants running in this process (a pool worker's watch reads it)
 
 
-def _worker_init(parent: int) -> None:
+def _worker_init(parent: int, stop) -> None:
     """A local pool worker: out of the terminal's reach, under its parent's orders.
 
     Its own process group: a terminal's Ctrl-C, or a SIGTERM to the sweep's group, reaches
-    only the parent, which stops the running variants by SIGINT and awaits them
-    (:func:`_run_local`). SIGINT is ignored but while ``cosim.run.simulate`` runs (which
-    installs its own handler: the simulation stops between two grants, the run is written
-    whole); SIGTERM keeps its default, by which the pool ends a broken pool's workers.
-    Should the parent die without ending the pool (SIGKILL), the worker stops its variant
-    the same way and exits: no orphans.
+    only the parent, which sets ``stop`` (a ``multiprocessing`` Event) and awaits the
+    running variants (:func:`_run_local`). SIGINT is ignored but while ``cosim.run.simulate``
+    runs (which installs its own handler: the simulation stops between two grants, the run
+    is written whole); SIGTERM keeps its default, by which the pool ends a broken pool's
+    workers. Once ``stop`` is set, or should the parent die without ending the pool
+    (SIGKILL), the worker stops its variant by SIGINT to itself; an orphan then exits.
     """
     import threading
 
@@ -85,17 +85,21 @@ def _worker_init(parent: int) -> None:
     except OSError:
         pass
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    threading.Thread(target=_watch_parent, args=(parent,), name="cosim-watch-parent", daemon=True).start()
+    threading.Thread(target=_watch, args=(parent, stop), name="cosim-watch", daemon=True).start()
 
 
-def _watch_parent(parent: int, every: float = 0.5) -> None:
+def _watch(parent: int, stop, every: float = 0.5) -> None:
+    """Once the sweep stops or the parent is gone: SIGINT to this process while a variant
+    runs, again until the simulation takes it; an orphan exits once idle."""
+    while not stop.wait(every) and os.getppid() == parent:
+        pass
     while True:
-        time.sleep(every)
-        if os.getppid() == parent:
-            continue
-        if not _running:
+        orphan = os.getppid() != parent
+        if not _running and orphan:
             os._exit(1)
-        os.kill(os.getpid(), signal.SIGINT)  # taken once the simulation runs; until then, again
+        if _running:
+            os.kill(os.getpid(), signal.SIGINT)  # taken once the simulation runs; until then, again
+        time.sleep(every / 2)
 
 
 # ---------------------------------------------------------------- the whole sweep
@@ -239,8 +243,10 @@ def _run_local(tasks, records, log, workers: int) -> bool:
 
     workers = min(workers, len(tasks))
     # spawn: a fresh interpreter per worker, whatever threads the parent has (tqdm, FMUs)
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                               initializer=_worker_init, initargs=(os.getpid(),))
+    context = multiprocessing.get_context("spawn")
+    halt = context.Event()  # the workers stop their variants themselves: no need to know their pids
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_worker_init,
+                               initargs=(os.getpid(), halt))
     queue = list(reversed(tasks))
     running: dict[Any, dict[str, Any]] = {}
 
@@ -280,16 +286,10 @@ def _run_local(tasks, records, log, workers: int) -> bool:
             pool.shutdown()
             return False
         log.write("cosim: interrupted; stopping the running variants, starting no more")
+        halt.set()  # each worker interrupts its own variant (_watch)
         patient = True
         try:
             while running:
-                # again until they end: a worker still loading its FMUs ignores it (cosim.run.simulate takes
-                # SIGINT only while it runs); the workers are in their own process groups (_worker_init)
-                for proc in list(getattr(pool, "_processes", {}).values()):
-                    try:
-                        os.kill(proc.pid, signal.SIGINT)
-                    except OSError:
-                        pass
                 done, _ = wait(running, timeout=0.5)
                 for fut in done:
                     collect(fut)

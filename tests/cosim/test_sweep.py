@@ -188,3 +188,61 @@ def test_ctrl_c_keeps_what_finished_and_starts_no_more(tmp_path):
     assert status[0] == "completed" and status[-1] == "not run", status
     assert json.loads((tmp_path / "out" / rows[0]["variant"] / "report.json").read_text())["status"] == "completed"
     assert not list((tmp_path / "out").glob(".*"))  # no half-written directory or file left
+
+
+class PublicPool:
+    """A ProcessPoolExecutor reached through its public methods only."""
+
+    def __init__(self, *args, **kwargs):
+        from concurrent.futures.process import ProcessPoolExecutor
+
+        self.pool = ProcessPoolExecutor(*args, **kwargs)
+
+    def submit(self, *args, **kwargs):
+        return self.pool.submit(*args, **kwargs)
+
+    def shutdown(self, *args, **kwargs):
+        return self.pool.shutdown(*args, **kwargs)
+
+
+def test_interrupt_stops_the_pool_through_its_public_interface(tmp_path, monkeypatch):
+    """Ctrl-C stops the running variants (each a whole run saying interrupted) and no worker
+    outlives the sweep, with nothing known of the pool but its public methods."""
+    import concurrent.futures
+    import os
+    import signal
+    import threading
+    import time
+
+    import psutil
+
+    monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor", PublicPool)
+    sweep = write(tmp_path, f"base: {BASE}\nset: {{duration: 300, trace.level: signals}}\nseeds: [1, 2]\n")
+    out = tmp_path / "out"
+    workers: list[int] = []
+    sent: list[float] = []
+
+    def interrupt() -> None:
+        deadline = time.monotonic() + 60
+        while len(list(out.glob(".v*.partial-*/trace.mcap"))) < 2:
+            if time.monotonic() > deadline:
+                return
+            time.sleep(0.05)
+        time.sleep(0.5)  # both simulating
+        workers.extend(c.pid for c in psutil.Process().children() if "spawn_main" in " ".join(c.cmdline()))
+        sent.append(time.monotonic())
+        os.kill(os.getpid(), signal.SIGINT)  # the sweep's handler, in this (the main) thread, takes it
+
+    thread = threading.Thread(target=interrupt, daemon=True)
+    thread.start()
+    result = run_sweep(sweep, out=out, workers=2, progress=False)
+    stopped = time.monotonic()
+    thread.join()
+    assert sent and len(workers) == 2
+    assert result.interrupted and [r["status"] for r in result.records] == ["interrupted"] * 2
+    assert stopped - sent[0] < 10
+    for r in result.records:
+        report = json.loads((out / r["name"] / "report.json").read_text())
+        assert report["status"] == "interrupted" and report["simulated"] < 300
+    assert not list(out.glob(".*"))  # nothing half-written
+    assert not [p for p in workers if psutil.pid_exists(p) and psutil.Process(p).status() != psutil.STATUS_ZOMBIE]

@@ -9,6 +9,7 @@ import os
 import shutil
 import signal
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -34,8 +35,14 @@ def run_variant(task: dict[str, Any]) -> dict[str, Any]:
     """Run one variant into ``task["dir"]``; return what ``variant.json`` says of it.
 
     Top level and on plain dicts so that a process pool and Dask can pickle it. Never
-    raises for a failed run: its status and one-line error are in the returned record.
+    raises for a failed run: its status and one-line error are in the returned record. One
+    at a time in a process, whatever threads call it (see :func:`_one_thread_per_process`).
     """
+    with _one_variant:
+        return _run_variant(task)
+
+
+def _run_variant(task: dict[str, Any]) -> dict[str, Any]:
     from cosim.scenario.loading import load_experiment
     from cosim.run import run_experiment
 
@@ -65,6 +72,7 @@ def run_variant(task: dict[str, Any]) -> dict[str, Any]:
 
 
 _running = 0  # variants running in this process (a pool worker's watch reads it)
+_one_variant = threading.Lock()
 
 
 def _worker_init(parent: int, stop) -> None:
@@ -78,8 +86,6 @@ def _worker_init(parent: int, stop) -> None:
     workers. Once ``stop`` is set, or should the parent die without ending the pool
     (SIGKILL), the worker stops its variant by SIGINT to itself; an orphan then exits.
     """
-    import threading
-
     try:
         os.setpgid(0, 0)
     except OSError:
@@ -152,9 +158,46 @@ def _connect(address: str):
     except ImportError:
         raise CosimError("--scheduler: needs Dask distributed (pip install 'ncs-cosim[dask]')") from None
     try:
-        return Client(address, timeout="5s")
+        client = Client(address, timeout="5s")
     except Exception as e:
         raise CosimError(f"--scheduler {address}: cannot connect ({type(e).__name__}: {e})".splitlines()[0]) from None
+    try:
+        _one_thread_per_process(client, address)
+    except BaseException:
+        client.close()
+        raise
+    return client
+
+
+def _one_thread_per_process(client, address: str) -> None:
+    """Refuse a cluster that would run two variants at once in one process.
+
+    Loading an FMU changes its process's working directory (fmpy) and locale (some
+    exporters' setlocale), and ns-3 has one simulator per process: variants are processes,
+    never threads. Refusing, with the fix, beats running the variants one at a time behind
+    a lock on a worker whose other threads then idle while the rest of the cluster waits
+    (a worker that joins later is still held to one variant at a time: :func:`run_variant`).
+    """
+    try:
+        where = client.run(_process)  # {worker: (host, pid)}: workers of one process share it
+        threads = client.nthreads()
+    except Exception as e:
+        raise CosimError(f"--scheduler {address}: cannot query its workers ({type(e).__name__}: {e})".splitlines()[0]) from None
+    processes: dict[tuple, list[str]] = {}
+    for worker, proc in sorted(where.items()):
+        processes.setdefault(tuple(proc), []).append(worker)
+    for workers in processes.values():
+        n = sum(threads.get(w, 1) for w in workers)
+        if n > 1:
+            raise ConfigError(f"--scheduler {address}: worker{'s' if len(workers) > 1 else ''} {', '.join(workers)} "
+                              f"run{'' if len(workers) > 1 else 's'} {n} threads in one process, where variants must run "
+                              f"one at a time; start the workers with one thread each: dask worker {address} --nthreads 1")
+
+
+def _process() -> tuple[str, int]:
+    import socket
+
+    return socket.gethostname(), os.getpid()
 
 
 def _sweep(sweep: Sweep, out: Path, workers: int | None, client, progress: bool, force: bool = False) -> SweepResult:

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from cosim.errors import ConfigError
 from cosim.scenario.loading import load_experiment
 from cosim.run import run_experiment
 from cosim.sweep import load_sweep, run_sweep
@@ -134,6 +135,32 @@ def test_dask_cluster_gives_the_local_pool_reports(local_sweep, tmp_path):
     for v in local_sweep.sweep.variants:
         for f in ("report.json", "report.md"):
             assert (tmp_path / "out" / v.name / f).read_bytes() == (local_sweep.out / v.name / f).read_bytes()
+
+
+
+def test_dask_workers_of_more_than_one_thread_are_refused(tmp_path):
+    """Variants never share a process: a worker of two threads, or two workers in one
+    process, is a one-line error naming the fix, before anything is written."""
+    distributed = pytest.importorskip("distributed")
+    sweep = write(tmp_path, f"base: {BASE}\nset: {{duration: 1, trace.level: 'off'}}\nseeds: [1, 2]\n")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=True, host="127.0.0.1",
+                                  dashboard_address=None) as cluster:
+        address = cluster.scheduler_address
+        res = subprocess.run(COSIM + ["sweep", str(sweep), "--out", "out", "--scheduler", address], cwd=tmp_path,
+                             capture_output=True, text=True, timeout=120)
+        info = distributed.Client(address).scheduler_info()["workers"]
+    assert res.returncode == 2, res.stderr
+    assert res.stderr.startswith(f"cosim: error: --scheduler {address}: worker tcp://127.0.0.1:")
+    assert "runs 2 threads in one process" in res.stderr and f"dask worker {address} --nthreads 1" in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1 and "Traceback" not in res.stderr
+    assert [w["nthreads"] for w in info.values()] == [2]
+    assert not (tmp_path / "out").exists()
+    # one thread per worker, but both workers in this process
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False, protocol="tcp", host="127.0.0.1",
+                                  dashboard_address=None) as cluster:
+        with pytest.raises(ConfigError, match=r"workers tcp://\S+, tcp://\S+ run 2 threads in one process"):
+            run_sweep(sweep, out=tmp_path / "out", scheduler=cluster.scheduler_address, progress=False)
+    assert not (tmp_path / "out").exists()
 
 
 BAD = [

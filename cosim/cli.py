@@ -243,9 +243,13 @@ def _sweep(args: argparse.Namespace) -> int:
                        force=args.force)
     done = sum(not r.get("skipped") and r["status"] == "completed" for r in result.records)
     skipped = sum(bool(r.get("skipped")) for r in result.records)
+    again = [r for r in result.records if r.get("again")]
     if not args.quiet:
+        rerun = f", {len(again)} run again as changed since completed" if again else ""
         print(f"{result.sweep.name}: {len(result.records)} variants, {done} run, {skipped} skipped, "
-              f"{len(result.failed)} failed in {time.perf_counter() - start:.1f} s wall -> {result.out}/")
+              f"{len(result.failed)} failed{rerun} in {time.perf_counter() - start:.1f} s wall -> {result.out}/")
+        for r in again:
+            print(f"  {r['name']}: run again: {r['again']}")
         for r in result.failed:
             print(f"  {r['name']}: {r['status']}: {r['error']}")
         for path in result.files:

@@ -15,12 +15,15 @@ plot: {x: loops.0.sampling.period, y: tracking_error}
 
 Every variant is validated by :func:`cosim.scenario.loading.load_experiment` before anything
 runs. Each runs :func:`cosim.run.run_experiment` into ``OUT/vNNN-<overrides>/`` and leaves
-``variant.json`` (its overrides, the resolved experiment, status, error, wall time) beside
-the run's files; a variant whose directory holds a completed run of the same resolved
-experiment is skipped, so an interrupted sweep resumes where it stopped. Variants run on a
-local process pool or on a Dask ``distributed`` cluster (whose workers must see ``OUT`` at
-the same path). At the end ``sweep.csv``, ``sweep.md`` (one row per variant and loop) and
-``sweep.png`` are written, each replaced whole.
+``variant.json`` (its overrides, the resolved experiment, the ncs-cosim version, the sha256
+of each FMU file it loads, status, error, wall time) beside the run's files; a variant whose
+directory holds a completed run of the same resolved experiment, version and FMU contents
+is skipped, so an interrupted sweep resumes where it stopped, and one of which any changed
+runs again (and the sweep says what changed). Variants run on a local process pool or on a
+Dask ``distributed`` cluster (whose workers must see ``OUT`` at the same path and run one
+thread each: a variant changes its process's working directory and locale). At the end
+``sweep.csv``, ``sweep.md`` (one row per variant and loop) and ``sweep.png`` are written,
+each replaced whole.
 
 SIGINT (Ctrl-C) and SIGTERM alike cancel the variants not started, stop the running ones
 between two grants (each directory a whole run saying ``interrupted``), await them and

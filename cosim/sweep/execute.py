@@ -1,6 +1,6 @@
-"""Running a sweep's variants: each in its own process (a local pool, or a Dask cluster),
-resumed where a completed run of the same resolved experiment exists, Ctrl-C and SIGTERM
-stopping them all between two grants."""
+"""Running a sweep's variants: each in its own process (a local pool, or a Dask cluster of
+one-thread workers), resumed where a completed run of the same resolved experiment, ncs-cosim
+version and FMU files exists, Ctrl-C and SIGTERM stopping them all between two grants."""
 
 from __future__ import annotations
 
@@ -111,15 +111,76 @@ def _watch(parent: int, stop, every: float = 0.5) -> None:
 # ---------------------------------------------------------------- the whole sweep
 
 
-def _done(out: Path, variant: Variant) -> dict[str, Any] | None:
-    """The record of a completed earlier run of exactly this variant, else None."""
+def project_version() -> str:
+    """ncs-cosim's version, as ``report.json``'s ``versions`` give it."""
+    from cosim.output import trace
+
+    return trace.package_versions()["ncs-cosim"]
+
+
+def _fmu_hashes(experiment: dict[str, Any], known: dict[str, str | None]) -> dict[str, str | None]:
+    """The sha256 of every FMU file a variant loads, by what names it: a third-party FMU's
+    path as the experiment gives it, ``built-in FMI N`` for the project's own (built from its
+    sources as the run would: cached, so once). None where it cannot be read or built: the
+    run then says why. ``known``: the digests of this sweep so far (variants share files)."""
+    from cosim.fmu.models import BUILTIN_MODELS
+
+    names = {}
+    for loop in experiment["loops"]:
+        for role in ("plant", "controller"):
+            ep = loop[role]
+            names[f"built-in FMI {ep['fmi']}" if ep["fmu"] in BUILTIN_MODELS else ep["fmu"]] = ep
+    for name, ep in names.items():
+        if name not in known:
+            known[name] = _sha256(ep, ep["fmu"] in BUILTIN_MODELS)
+    return {name: known[name] for name in sorted(names)}
+
+
+def _sha256(endpoint: dict[str, Any], builtin: bool) -> str | None:
+    import hashlib
+
+    try:
+        if builtin:
+            from fmus import FMUBuildError, build_fmu
+
+            try:
+                path = build_fmu(endpoint["fmi"])
+            except FMUBuildError:
+                return None
+        else:
+            path = Path(endpoint["fmu"]).expanduser()
+        h = hashlib.sha256()
+        with open(path, "rb") as f:
+            while chunk := f.read(1 << 20):
+                h.update(chunk)
+        return h.hexdigest()
+    except OSError:
+        return None
+
+
+def _done(out: Path, variant: Variant, key: dict[str, Any]) -> tuple[dict[str, Any] | None, str | None]:
+    """(the record of a completed earlier run of exactly this variant, None), else (None,
+    why a completed run does not count: what changed since it ran; None if there is none).
+
+    Exactly: the same resolved experiment, ncs-cosim version and FMU files (by content)."""
     try:
         record = json.loads((out / VARIANT_FILE).read_text(encoding="utf-8"))
         report = json.loads((out / "report.json").read_text(encoding="utf-8"))
     except (OSError, ValueError):
-        return None
-    same = record.get("overrides") == variant.overrides and record.get("experiment") == variant.experiment
-    return record if same and record.get("status") == "completed" and report.get("status") == "completed" else None
+        return None, None
+    if record.get("status") != "completed" or report.get("status") != "completed":
+        return None, None
+    if record.get("overrides") != variant.overrides or record.get("experiment") != variant.experiment:
+        return None, "the experiment changed"
+    if record.get("version") != key["version"]:
+        return None, f"ncs-cosim {record.get('version') or '(version not recorded)'} -> {key['version']}"
+    before = record.get("fmus") or {}
+    for name, digest in key["fmus"].items():
+        if digest is None:
+            return None, f"FMU {name} cannot be read"
+        if before.get(name) != digest:
+            return None, f"FMU {name} {'changed' if name in before else 'not recorded'}"
+    return record, None
 
 
 def run_sweep(path: str | Path, out: str | Path | None = None, workers: int | None = None, scheduler: str | None = None,
@@ -206,16 +267,25 @@ def _sweep(sweep: Sweep, out: Path, workers: int | None, client, progress: bool,
 
     records: dict[int, dict[str, Any]] = {}
     tasks = []
+    again: dict[int, str] = {}  # variants whose completed run no longer counts: what changed
+    version, digests = project_version(), {}
     for v in sweep.variants:
-        earlier = _done(out / v.name, v)
+        key = {"version": version, "fmus": _fmu_hashes(v.experiment, digests)}
+        earlier, changed = _done(out / v.name, v, key)
         if earlier is not None:
             records[v.index] = {**earlier, "skipped": True}
-        else:
-            record = {"index": v.index, "name": v.name, "swept": v.swept, "overrides": v.overrides, "experiment": v.experiment}
-            tasks.append({"base": str(sweep.base), "overrides": v.overrides, "dir": str(out / v.name), "record": record,
-                          "force": force})
+            continue
+        if changed is not None:
+            again[v.index] = changed
+        record = {"index": v.index, "name": v.name, "swept": v.swept, "overrides": v.overrides, "experiment": v.experiment,
+                  **key}
+        tasks.append({"base": str(sweep.base), "overrides": v.overrides, "dir": str(out / v.name), "record": record,
+                      "force": force})
 
     log = _Progress(len(sweep.variants), len(records), progress)
+    for why in dict.fromkeys(again.values()):
+        n = sum(w == why for w in again.values())
+        log.write(f"cosim: {n} completed variant{'s' if n > 1 else ''} run again: {why}")
     interrupted = False
     try:
         if tasks:
@@ -228,6 +298,8 @@ def _sweep(sweep: Sweep, out: Path, workers: int | None, client, progress: bool,
     for v in sweep.variants:  # never started: cancelled by Ctrl-C
         records.setdefault(v.index, {"index": v.index, "name": v.name, "swept": v.swept, "overrides": v.overrides,
                                      "experiment": v.experiment, "status": "not run", "error": None, "wall_time": None})
+    for index, why in again.items():
+        records[index]["again"] = why
     result = SweepResult(out, sweep, [records[v.index] for v in sweep.variants], interrupted=interrupted)
     result.files = write_outputs(result)
     return result

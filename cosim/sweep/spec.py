@@ -96,7 +96,7 @@ class Sweep:
 class SweepResult:
     out: Path
     sweep: Sweep
-    records: list[dict[str, Any]]  # per variant: variant.json's content plus `skipped`
+    records: list[dict[str, Any]]  # per variant: variant.json's content plus `skipped`, `again` (what changed)
     files: list[Path] = field(default_factory=list)
     interrupted: bool = False
 

@@ -1,6 +1,6 @@
-"""Running a sweep's variants: each in its own process (a local pool, or a Dask cluster),
-resumed where a completed run of the same resolved experiment exists, Ctrl-C and SIGTERM
-stopping them all between two grants."""
+"""Running a sweep's variants: each in its own process (a local pool, or a Dask cluster of
+one-thread workers), resumed where a completed run of the same resolved experiment, ncs-cosim
+version and FMU files exists, Ctrl-C and SIGTERM stopping them all between two grants."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ import os
 import shutil
 import signal
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -34,8 +35,14 @@ def run_variant(task: dict[str, Any]) -> dict[str, Any]:
     """Run one variant into ``task["dir"]``; return what ``variant.json`` says of it.
 
     Top level and on plain dicts so that a process pool and Dask can pickle it. Never
-    raises for a failed run: its status and one-line error are in the returned record.
+    raises for a failed run: its status and one-line error are in the returned record. One
+    at a time in a process, whatever threads call it (see :func:`_one_thread_per_process`).
     """
+    with _one_variant:
+        return _run_variant(task)
+
+
+def _run_variant(task: dict[str, Any]) -> dict[str, Any]:
     from cosim.scenario.loading import load_experiment
     from cosim.run import run_experiment
 
@@ -64,52 +71,116 @@ def run_variant(task: dict[str, Any]) -> dict[str, Any]:
     return record
 
 
-_running = 0  # variants running in this process (the orphan watch of a pool worker reads it)
+_running = 0  # variants running in this process (a pool worker's watch reads it)
+_one_variant = threading.Lock()
 
 
-def _worker_init(parent: int) -> None:
+def _worker_init(parent: int, stop) -> None:
     """A local pool worker: out of the terminal's reach, under its parent's orders.
 
     Its own process group: a terminal's Ctrl-C, or a SIGTERM to the sweep's group, reaches
-    only the parent, which stops the running variants by SIGINT and awaits them
-    (:func:`_run_local`). SIGINT is ignored but while ``cosim.run.simulate`` runs (which
-    installs its own handler: the simulation stops between two grants, the run is written
-    whole); SIGTERM keeps its default, by which the pool ends a broken pool's workers.
-    Should the parent die without ending the pool (SIGKILL), the worker stops its variant
-    the same way and exits: no orphans.
+    only the parent, which sets ``stop`` (a ``multiprocessing`` Event) and awaits the
+    running variants (:func:`_run_local`). SIGINT is ignored but while ``cosim.run.simulate``
+    runs (which installs its own handler: the simulation stops between two grants, the run
+    is written whole); SIGTERM keeps its default, by which the pool ends a broken pool's
+    workers. Once ``stop`` is set, or should the parent die without ending the pool
+    (SIGKILL), the worker stops its variant by SIGINT to itself; an orphan then exits.
     """
-    import threading
-
     try:
         os.setpgid(0, 0)
     except OSError:
         pass
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    threading.Thread(target=_watch_parent, args=(parent,), name="cosim-watch-parent", daemon=True).start()
+    threading.Thread(target=_watch, args=(parent, stop), name="cosim-watch", daemon=True).start()
 
 
-def _watch_parent(parent: int, every: float = 0.5) -> None:
+def _watch(parent: int, stop, every: float = 0.5) -> None:
+    """Once the sweep stops or the parent is gone: SIGINT to this process while a variant
+    runs, again until the simulation takes it; an orphan exits once idle."""
+    while not stop.wait(every) and os.getppid() == parent:
+        pass
     while True:
-        time.sleep(every)
-        if os.getppid() == parent:
-            continue
-        if not _running:
+        orphan = os.getppid() != parent
+        if not _running and orphan:
             os._exit(1)
-        os.kill(os.getpid(), signal.SIGINT)  # taken once the simulation runs; until then, again
+        if _running:
+            os.kill(os.getpid(), signal.SIGINT)  # taken once the simulation runs; until then, again
+        time.sleep(every / 2)
 
 
 # ---------------------------------------------------------------- the whole sweep
 
 
-def _done(out: Path, variant: Variant) -> dict[str, Any] | None:
-    """The record of a completed earlier run of exactly this variant, else None."""
+def project_version() -> str:
+    """ncs-cosim's version, as ``report.json``'s ``versions`` give it."""
+    from cosim.output import trace
+
+    return trace.package_versions()["ncs-cosim"]
+
+
+def _fmu_hashes(experiment: dict[str, Any], known: dict[str, str | None]) -> dict[str, str | None]:
+    """The sha256 of every FMU file a variant loads, by what names it: a third-party FMU's
+    path as the experiment gives it, ``built-in FMI N`` for the project's own (built from its
+    sources as the run would: cached, so once). None where it cannot be read or built: the
+    run then says why. ``known``: the digests of this sweep so far (variants share files)."""
+    from cosim.fmu.models import BUILTIN_MODELS
+
+    names = {}
+    for loop in experiment["loops"]:
+        for role in ("plant", "controller"):
+            ep = loop[role]
+            names[f"built-in FMI {ep['fmi']}" if ep["fmu"] in BUILTIN_MODELS else ep["fmu"]] = ep
+    for name, ep in names.items():
+        if name not in known:
+            known[name] = _sha256(ep, ep["fmu"] in BUILTIN_MODELS)
+    return {name: known[name] for name in sorted(names)}
+
+
+def _sha256(endpoint: dict[str, Any], builtin: bool) -> str | None:
+    import hashlib
+
+    try:
+        if builtin:
+            from fmus import FMUBuildError, build_fmu
+
+            try:
+                path = build_fmu(endpoint["fmi"])
+            except FMUBuildError:
+                return None
+        else:
+            path = Path(endpoint["fmu"]).expanduser()
+        h = hashlib.sha256()
+        with open(path, "rb") as f:
+            while chunk := f.read(1 << 20):
+                h.update(chunk)
+        return h.hexdigest()
+    except OSError:
+        return None
+
+
+def _done(out: Path, variant: Variant, key: dict[str, Any]) -> tuple[dict[str, Any] | None, str | None]:
+    """(the record of a completed earlier run of exactly this variant, None), else (None,
+    why a completed run does not count: what changed since it ran; None if there is none).
+
+    Exactly: the same resolved experiment, ncs-cosim version and FMU files (by content)."""
     try:
         record = json.loads((out / VARIANT_FILE).read_text(encoding="utf-8"))
         report = json.loads((out / "report.json").read_text(encoding="utf-8"))
     except (OSError, ValueError):
-        return None
-    same = record.get("overrides") == variant.overrides and record.get("experiment") == variant.experiment
-    return record if same and record.get("status") == "completed" and report.get("status") == "completed" else None
+        return None, None
+    if record.get("status") != "completed" or report.get("status") != "completed":
+        return None, None
+    if record.get("overrides") != variant.overrides or record.get("experiment") != variant.experiment:
+        return None, "the experiment changed"
+    if record.get("version") != key["version"]:
+        return None, f"ncs-cosim {record.get('version') or '(version not recorded)'} -> {key['version']}"
+    before = record.get("fmus") or {}
+    for name, digest in key["fmus"].items():
+        if digest is None:
+            return None, f"FMU {name} cannot be read"
+        if before.get(name) != digest:
+            return None, f"FMU {name} {'changed' if name in before else 'not recorded'}"
+    return record, None
 
 
 def run_sweep(path: str | Path, out: str | Path | None = None, workers: int | None = None, scheduler: str | None = None,
@@ -148,9 +219,46 @@ def _connect(address: str):
     except ImportError:
         raise CosimError("--scheduler: needs Dask distributed (pip install 'ncs-cosim[dask]')") from None
     try:
-        return Client(address, timeout="5s")
+        client = Client(address, timeout="5s")
     except Exception as e:
         raise CosimError(f"--scheduler {address}: cannot connect ({type(e).__name__}: {e})".splitlines()[0]) from None
+    try:
+        _one_thread_per_process(client, address)
+    except BaseException:
+        client.close()
+        raise
+    return client
+
+
+def _one_thread_per_process(client, address: str) -> None:
+    """Refuse a cluster that would run two variants at once in one process.
+
+    Loading an FMU changes its process's working directory (fmpy) and locale (some
+    exporters' setlocale), and ns-3 has one simulator per process: variants are processes,
+    never threads. Refusing, with the fix, beats running the variants one at a time behind
+    a lock on a worker whose other threads then idle while the rest of the cluster waits
+    (a worker that joins later is still held to one variant at a time: :func:`run_variant`).
+    """
+    try:
+        where = client.run(_process)  # {worker: (host, pid)}: workers of one process share it
+        threads = client.nthreads()
+    except Exception as e:
+        raise CosimError(f"--scheduler {address}: cannot query its workers ({type(e).__name__}: {e})".splitlines()[0]) from None
+    processes: dict[tuple, list[str]] = {}
+    for worker, proc in sorted(where.items()):
+        processes.setdefault(tuple(proc), []).append(worker)
+    for workers in processes.values():
+        n = sum(threads.get(w, 1) for w in workers)
+        if n > 1:
+            raise ConfigError(f"--scheduler {address}: worker{'s' if len(workers) > 1 else ''} {', '.join(workers)} "
+                              f"run{'' if len(workers) > 1 else 's'} {n} threads in one process, where variants must run "
+                              f"one at a time; start the workers with one thread each: dask worker {address} --nthreads 1")
+
+
+def _process() -> tuple[str, int]:
+    import socket
+
+    return socket.gethostname(), os.getpid()
 
 
 def _sweep(sweep: Sweep, out: Path, workers: int | None, client, progress: bool, force: bool = False) -> SweepResult:
@@ -159,16 +267,25 @@ def _sweep(sweep: Sweep, out: Path, workers: int | None, client, progress: bool,
 
     records: dict[int, dict[str, Any]] = {}
     tasks = []
+    again: dict[int, str] = {}  # variants whose completed run no longer counts: what changed
+    version, digests = project_version(), {}
     for v in sweep.variants:
-        earlier = _done(out / v.name, v)
+        key = {"version": version, "fmus": _fmu_hashes(v.experiment, digests)}
+        earlier, changed = _done(out / v.name, v, key)
         if earlier is not None:
             records[v.index] = {**earlier, "skipped": True}
-        else:
-            record = {"index": v.index, "name": v.name, "swept": v.swept, "overrides": v.overrides, "experiment": v.experiment}
-            tasks.append({"base": str(sweep.base), "overrides": v.overrides, "dir": str(out / v.name), "record": record,
-                          "force": force})
+            continue
+        if changed is not None:
+            again[v.index] = changed
+        record = {"index": v.index, "name": v.name, "swept": v.swept, "overrides": v.overrides, "experiment": v.experiment,
+                  **key}
+        tasks.append({"base": str(sweep.base), "overrides": v.overrides, "dir": str(out / v.name), "record": record,
+                      "force": force})
 
     log = _Progress(len(sweep.variants), len(records), progress)
+    for why in dict.fromkeys(again.values()):
+        n = sum(w == why for w in again.values())
+        log.write(f"cosim: {n} completed variant{'s' if n > 1 else ''} run again: {why}")
     interrupted = False
     try:
         if tasks:
@@ -181,6 +298,8 @@ def _sweep(sweep: Sweep, out: Path, workers: int | None, client, progress: bool,
     for v in sweep.variants:  # never started: cancelled by Ctrl-C
         records.setdefault(v.index, {"index": v.index, "name": v.name, "swept": v.swept, "overrides": v.overrides,
                                      "experiment": v.experiment, "status": "not run", "error": None, "wall_time": None})
+    for index, why in again.items():
+        records[index]["again"] = why
     result = SweepResult(out, sweep, [records[v.index] for v in sweep.variants], interrupted=interrupted)
     result.files = write_outputs(result)
     return result
@@ -239,8 +358,10 @@ def _run_local(tasks, records, log, workers: int) -> bool:
 
     workers = min(workers, len(tasks))
     # spawn: a fresh interpreter per worker, whatever threads the parent has (tqdm, FMUs)
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                               initializer=_worker_init, initargs=(os.getpid(),))
+    context = multiprocessing.get_context("spawn")
+    halt = context.Event()  # the workers stop their variants themselves: no need to know their pids
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_worker_init,
+                               initargs=(os.getpid(), halt))
     queue = list(reversed(tasks))
     running: dict[Any, dict[str, Any]] = {}
 
@@ -280,16 +401,10 @@ def _run_local(tasks, records, log, workers: int) -> bool:
             pool.shutdown()
             return False
         log.write("cosim: interrupted; stopping the running variants, starting no more")
+        halt.set()  # each worker interrupts its own variant (_watch)
         patient = True
         try:
             while running:
-                # again until they end: a worker still loading its FMUs ignores it (cosim.run.simulate takes
-                # SIGINT only while it runs); the workers are in their own process groups (_worker_init)
-                for proc in list(getattr(pool, "_processes", {}).values()):
-                    try:
-                        os.kill(proc.pid, signal.SIGINT)
-                    except OSError:
-                        pass
                 done, _ = wait(running, timeout=0.5)
                 for fut in done:
                     collect(fut)

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from cosim.errors import ConfigError
 from cosim.scenario.loading import load_experiment
 from cosim.run import run_experiment
 from cosim.sweep import load_sweep, run_sweep
@@ -136,6 +137,32 @@ def test_dask_cluster_gives_the_local_pool_reports(local_sweep, tmp_path):
             assert (tmp_path / "out" / v.name / f).read_bytes() == (local_sweep.out / v.name / f).read_bytes()
 
 
+
+def test_dask_workers_of_more_than_one_thread_are_refused(tmp_path):
+    """Variants never share a process: a worker of two threads, or two workers in one
+    process, is a one-line error naming the fix, before anything is written."""
+    distributed = pytest.importorskip("distributed")
+    sweep = write(tmp_path, f"base: {BASE}\nset: {{duration: 1, trace.level: 'off'}}\nseeds: [1, 2]\n")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=True, host="127.0.0.1",
+                                  dashboard_address=None) as cluster:
+        address = cluster.scheduler_address
+        res = subprocess.run(COSIM + ["sweep", str(sweep), "--out", "out", "--scheduler", address], cwd=tmp_path,
+                             capture_output=True, text=True, timeout=120)
+        info = distributed.Client(address).scheduler_info()["workers"]
+    assert res.returncode == 2, res.stderr
+    assert res.stderr.startswith(f"cosim: error: --scheduler {address}: worker tcp://127.0.0.1:")
+    assert "runs 2 threads in one process" in res.stderr and f"dask worker {address} --nthreads 1" in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1 and "Traceback" not in res.stderr
+    assert [w["nthreads"] for w in info.values()] == [2]
+    assert not (tmp_path / "out").exists()
+    # one thread per worker, but both workers in this process
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False, protocol="tcp", host="127.0.0.1",
+                                  dashboard_address=None) as cluster:
+        with pytest.raises(ConfigError, match=r"workers tcp://\S+, tcp://\S+ run 2 threads in one process"):
+            run_sweep(sweep, out=tmp_path / "out", scheduler=cluster.scheduler_address, progress=False)
+    assert not (tmp_path / "out").exists()
+
+
 BAD = [
     ("unknown_key", "base: {base}\ngird: {{seed: [1]}}\n", "sweep.yaml:2: (top level): unknown key 'gird'"),
     ("no_base", "grid: {{seed: [1, 2]}}\n", "sweep.yaml:1: base: missing required field"),
@@ -188,3 +215,61 @@ def test_ctrl_c_keeps_what_finished_and_starts_no_more(tmp_path):
     assert status[0] == "completed" and status[-1] == "not run", status
     assert json.loads((tmp_path / "out" / rows[0]["variant"] / "report.json").read_text())["status"] == "completed"
     assert not list((tmp_path / "out").glob(".*"))  # no half-written directory or file left
+
+
+class PublicPool:
+    """A ProcessPoolExecutor reached through its public methods only."""
+
+    def __init__(self, *args, **kwargs):
+        from concurrent.futures.process import ProcessPoolExecutor
+
+        self.pool = ProcessPoolExecutor(*args, **kwargs)
+
+    def submit(self, *args, **kwargs):
+        return self.pool.submit(*args, **kwargs)
+
+    def shutdown(self, *args, **kwargs):
+        return self.pool.shutdown(*args, **kwargs)
+
+
+def test_interrupt_stops_the_pool_through_its_public_interface(tmp_path, monkeypatch):
+    """Ctrl-C stops the running variants (each a whole run saying interrupted) and no worker
+    outlives the sweep, with nothing known of the pool but its public methods."""
+    import concurrent.futures
+    import os
+    import signal
+    import threading
+    import time
+
+    import psutil
+
+    monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor", PublicPool)
+    sweep = write(tmp_path, f"base: {BASE}\nset: {{duration: 300, trace.level: signals}}\nseeds: [1, 2]\n")
+    out = tmp_path / "out"
+    workers: list[int] = []
+    sent: list[float] = []
+
+    def interrupt() -> None:
+        deadline = time.monotonic() + 60
+        while len(list(out.glob(".v*.partial-*/trace.mcap"))) < 2:
+            if time.monotonic() > deadline:
+                return
+            time.sleep(0.05)
+        time.sleep(0.5)  # both simulating
+        workers.extend(c.pid for c in psutil.Process().children() if "spawn_main" in " ".join(c.cmdline()))
+        sent.append(time.monotonic())
+        os.kill(os.getpid(), signal.SIGINT)  # the sweep's handler, in this (the main) thread, takes it
+
+    thread = threading.Thread(target=interrupt, daemon=True)
+    thread.start()
+    result = run_sweep(sweep, out=out, workers=2, progress=False)
+    stopped = time.monotonic()
+    thread.join()
+    assert sent and len(workers) == 2
+    assert result.interrupted and [r["status"] for r in result.records] == ["interrupted"] * 2
+    assert stopped - sent[0] < 10
+    for r in result.records:
+        report = json.loads((out / r["name"] / "report.json").read_text())
+        assert report["status"] == "interrupted" and report["simulated"] < 300
+    assert not list(out.glob(".*"))  # nothing half-written
+    assert not [p for p in workers if psutil.pid_exists(p) and psutil.Process(p).status() != psutil.STATUS_ZOMBIE]

@@ -105,7 +105,8 @@ class LtiSlave:
         return list(get_int([VR[n] for n in names]))
 
     def step(self, h: float):
-        res = self.fmu.doStep(self.t, h)
+        # the tests restore earlier states: doStep must not promise otherwise (the FMU holds it to that)
+        res = self.fmu.doStep(self.t, h, noSetFMUStatePriorToCurrentPoint=False)
         self.t += h
         return res
 

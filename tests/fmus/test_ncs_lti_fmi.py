@@ -136,6 +136,18 @@ def test_get_set_state_round_trip(open_lti, fmi_version):
     f.free_state(s)
 
 
+def test_a_state_from_before_a_promised_step_is_refused(open_lti, fmi_version):
+    """doStep(noSetFMUStatePriorToCurrentPoint=true) promises no restore to before its
+    start (FMI 2 and 3): the FMU refuses one with Error and names both times."""
+    f = open_lti(fmi_version, SV2)
+    s = f.get_state()
+    f.fmu.doStep(0.0, 0.1, True)
+    f.fmu.doStep(0.1, 0.1, True)
+    with pytest.raises(FMICallException):
+        f.set_state(s)
+    assert any("noSetFMUStatePriorToCurrentPoint at t=0.1" in m for _, m in f.messages), f.messages
+
+
 def test_serialize_deserialize_into_other_instance(open_lti, fmi_version):
     f = open_lti(fmi_version, SV2)
     _drive(f, [0.2, 0.2, 0.7])
@@ -171,7 +183,7 @@ def test_out_of_range_dimension_is_an_error(open_lti, fmi_version):
     with pytest.raises(FMICallException):
         f.set({"nx": 9})
     assert any("nx" in m and "0..8" in m for _, m in f.messages), f.messages
-    for name, bad in (("nu", 0), ("ny", 5), ("nw", -1), ("fault_kind", 7)):
+    for name, bad in (("nu", 0), ("ny", 5), ("nw", -1), ("fault_kind", 9)):
         with pytest.raises(FMICallException):
             f.set({name: bad})
     assert f.get_int(["nx", "nu", "ny", "nw"]) == [1, 1, 1, 1]  # rejected values were not stored

@@ -236,14 +236,20 @@ def test_the_loops_run_over_ns3_as_over_the_python_network_and_replay(tmp_path, 
 def test_adaptive_sampling_over_ns3_finds_the_python_networks_sampling_time(tmp_path, ns3_jobs):
     """The cross-layer algorithm over ns-3, from T = 40 ms and cold prices: the link prices
     from ns-3's per-hop counters and the delay prices from its deliveries bring every loop
-    to the sampling time the Python network's give (within 5 %), far from where it started,
-    with no packet lost."""
+    to the sampling time the Python network's give (its mean over the second half of the run,
+    within 5 %: T_h still wanders by ±4 % there, so the last update alone is no measure), far
+    from where it started, with no packet lost."""
+    from cosim.output.compare import load_run, read_trace
+
     ns3, python = report(ns3_jobs, "adaptive"), python_run(tmp_path, "adaptive", ADAPTIVE)
     assert ns3["status"] == "completed"
-    for name, a in python["adaptation"]["loops"].items():
-        b = ns3["adaptation"]["loops"][name]
-        assert b["sampling_time"] < 0.6 * 0.04
-        assert b["sampling_time"] == pytest.approx(a["sampling_time"], rel=0.05), (name, a, b)
+    runs = [load_run(path) for path in (tmp_path / "adaptive", ns3_jobs["dir"] / "adaptive")]
+    for run in runs:
+        read_trace(run)
+    settled = [{name: float(np.mean(h["T"][h["t"] >= 10.0])) for name, h in run.adaptation.items()} for run in runs]
+    for name in python["adaptation"]["loops"]:
+        assert ns3["adaptation"]["loops"][name]["sampling_time"] < 0.6 * 0.04
+        assert settled[1][name] == pytest.approx(settled[0][name], rel=0.05), (name, settled)
     assert all(l["loss"] == 0.0 for l in ns3["loops"])
     links = {l["name"]: l for l in ns3["network"]["links"]}
     assert len(links) == 6 and all(l["price"] > 0 for l in links.values())

@@ -41,14 +41,15 @@ NS3 = r"""
 import json, sys, time
 from cosim.scenario.loading import load_experiment
 from cosim.federates.ns3_network import ns3_network
+from network.clock import to_ns
 path, overrides, flows, duration = sys.argv[1], json.loads(sys.argv[2]), json.loads(sys.argv[3]), float(sys.argv[4])
 exp, _ = load_experiment(path, overrides)
 net = ns3_network(exp, exp.seed)
 for f in flows:
     flow = net.add_flow(f["name"], f["path"])
-    net.send_periodic(flow, 0.0, duration / f["sent"], duration, exp.network.packet_size)
+    net.send_periodic(flow, 0, to_ns(duration / f["sent"]), to_ns(duration), exp.network.packet_size)
 start = time.perf_counter()
-net.run(duration)
+net.run(to_ns(duration))
 run = time.perf_counter() - start
 delivered = sum(1 for x in net.fates() if x[4] is None)
 net.close()

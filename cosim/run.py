@@ -23,6 +23,7 @@ from typing import Any
 import yaml
 
 from network import FixedChannel, IdealChannel
+from network.clock import to_ns
 
 from cosim.errors import CosimError, SimulationError
 from cosim.scenario.experiment import PACKET_LEVEL, Experiment
@@ -290,7 +291,7 @@ def run_experiment(
                 status, error, raised = "failed", str(e), e
             except KeyboardInterrupt as e:
                 status, error, raised = "interrupted", "interrupted by the user", e
-            simulated = scenario.rti.now[0] if status != "completed" else experiment.duration
+            simulated = scenario.rti.now[0] / 1e9 if status != "completed" else experiment.duration
             scenario.monitor.snapshot(simulated)
             stats = scenario.network.stats(simulated)
             adaptation = scenario.cross_layer.summary() if scenario.cross_layer is not None else None
@@ -342,14 +343,15 @@ def simulate(scenario: Scenario, duration: float, progress: bool = True) -> None
             previous[sig] = signal.signal(sig, lambda *_: rti.request_stop())
         except ValueError:  # not the main thread: leave signals alone
             pass
+    end = to_ns(duration)  # the RTI's logical time is integer nanoseconds
     try:
         for i in range(1, slices + 1):
-            until = duration * i / slices
+            until = end * i // slices
             rti.run(until)
             if rti.stopped:
                 raise KeyboardInterrupt
             if bar is not None:
-                bar.update(until - bar.n)
+                bar.update(until / 1e9 - bar.n)
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)

@@ -2,7 +2,8 @@
 
 A channel answers one question per packet: when does it arrive, if at all. The
 packet-level simulator answers the same question through its own events (MAC, queues), so
-the co-simulation's network federate drives both the same way.
+the co-simulation's network federate drives both the same way. Times are integer
+nanoseconds (:mod:`network.clock`): a delay of k·T lands on the k-th sampling instant exactly.
 """
 
 from __future__ import annotations
@@ -11,21 +12,24 @@ from typing import Protocol
 
 import numpy as np
 
+from .clock import to_ns
+
 
 class Channel(Protocol):
-    def transmit(self, t: float, flow: int) -> float | None:
-        """Arrival time of a packet of ``flow`` sent at ``t``, or None if it is lost."""
+    def transmit(self, t: int, flow: int) -> int | None:
+        """Arrival time [ns] of a packet of ``flow`` sent at ``t`` [ns], or None if it is lost."""
 
 
 class IdealChannel:
     """No delay, no loss: isolates the discretization error."""
 
-    def transmit(self, t: float, flow: int) -> float | None:
+    def transmit(self, t: int, flow: int) -> int | None:
         return t
 
 
 class FixedChannel:
-    """Constant delay; each packet lost independently with probability ``loss`` (Bernoulli)."""
+    """Constant ``delay`` [s] (to the nearest ns); each packet lost independently with
+    probability ``loss`` (Bernoulli)."""
 
     BLOCK = 4096
 
@@ -33,11 +37,12 @@ class FixedChannel:
         if delay < 0 or not 0 <= loss < 1:
             raise ValueError(f"need delay >= 0 and 0 <= loss < 1, got delay={delay}, loss={loss}")
         self.delay, self.loss = delay, loss
+        self._delay = to_ns(delay)
         self._rng = rng
         self._u = rng.random(self.BLOCK)
         self._i = 0
 
-    def transmit(self, t: float, flow: int) -> float | None:
+    def transmit(self, t: int, flow: int) -> int | None:
         if self.loss:
             if self._i == self.BLOCK:
                 self._u, self._i = self._rng.random(self.BLOCK), 0
@@ -45,4 +50,4 @@ class FixedChannel:
             self._i += 1
             if lost:
                 return None
-        return t + self.delay
+        return t + self._delay

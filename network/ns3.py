@@ -29,6 +29,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from .clock import CausalityError
+
 QUEUE_FULL, RETRY_LIMIT, NO_ROUTE, CHANNEL_LOSS, LINK_DOWN = (  # network.links'
     "queue full", "retry limit", "no route", "channel loss", "link down")
 
@@ -37,6 +39,14 @@ QUEUE_FULL, RETRY_LIMIT, NO_ROUTE, CHANNEL_LOSS, LINK_DOWN = (  # network.links'
 HEADERS = 36
 _REASONS = {-1: None, 0: QUEUE_FULL, 1: RETRY_LIMIT, 2: NO_ROUTE, 3: CHANNEL_LOSS, 4: LINK_DOWN}
 _RATES = {1e6: "DsssRate1Mbps", 2e6: "DsssRate2Mbps", 5.5e6: "DsssRate5_5Mbps", 11e6: "DsssRate11Mbps"}
+_NEVER = 2**63 - 1  # NextEventNs: nothing scheduled
+
+
+def _ns(t: int) -> int:
+    """A time handed to the glue: integer nanoseconds, ns-3's own (a float would be seconds)."""
+    if type(t) is not int:
+        raise TypeError(f"ns-3 times are integer nanoseconds, got {t!r}")
+    return t
 
 _GLUE = r"""
 #include "ns3/core-module.h"
@@ -66,18 +76,21 @@ template struct Expose<EventsOf, &DefaultSimulatorImpl::m_events>;
 struct BasicRatesOf { typedef WifiModeList WifiRemoteStationManager::*type; friend type Member(BasicRatesOf); };
 template struct Expose<BasicRatesOf, &WifiRemoteStationManager::m_bssBasicRateSet>;
 
-inline double NextEventTime() {  // [s]; +inf when nothing is scheduled
+inline int64_t NextEventNs() {  // INT64_MAX when nothing is scheduled
   Ptr<DefaultSimulatorImpl> impl = DynamicCast<DefaultSimulatorImpl>(Simulator::GetImplementation());
   Ptr<Scheduler> events = PeekPointer(impl)->*Member(EventsOf());
-  if (events->IsEmpty()) return std::numeric_limits<double>::infinity();
-  return Time(events->PeekNext().key.m_ts).GetSeconds();
+  if (events->IsEmpty()) return std::numeric_limits<int64_t>::max();
+  return Time(events->PeekNext().key.m_ts).GetNanoSeconds();
 }
 
-// reason: -1 delivered, 0 queue full, 1 retry limit, 2 no route, 3 channel loss (the retry
+inline int64_t NowNs() { return Simulator::Now().GetNanoSeconds(); }
+inline Time FromNow(int64_t ns) { return NanoSeconds(ns) - Simulator::Now(); }  // the delay from now to ns (>= now)
+
+// sent, at [ns]; reason: -1 delivered, 0 queue full, 1 retry limit, 2 no route, 3 channel loss (the retry
 // limit reached by a frame the last attempt of which the channel lost), 4 link down (network
 // events); price, first: the header's
 // sum of the hops' prices, and the first hop's part of it
-struct Fate { int flow; int seq; double sent; double at; int reason; double price; double first; };
+struct Fate { int flow; int seq; int64_t sent; int64_t at; int reason; double price; double first; };
 // a packet in the network: its fate so far, its source's delay price μ_f, the hop it is on
 // the carrier-sense range beyond the transmission range: a frame arrives at full power within
 // `tx` (decoded), at `sensed` dBm out to `cs` (too weak to detect its preamble, strong enough
@@ -281,7 +294,7 @@ class Net {
   std::vector<char> down;     // per node
   std::vector<Vector> where;  // per node: its position (while down it is placed out of reach)
   double txRange = 0.0;
-  std::vector<std::pair<double, std::pair<int, std::vector<uint32_t>>>> pathChanges;  // (t, (flow, path))
+  std::vector<std::pair<int64_t, std::pair<int, std::vector<uint32_t>>>> pathChanges;  // (t [ns], (flow, path))
 
   void Place(uint32_t node) {
     Vector v = where[node];
@@ -308,18 +321,19 @@ class Net {
     return down[a] || down[b] || CalculateDistance(where[a], where[b]) > txRange;
   }
 
-  void At(double t, uint32_t node, int kind, double x, double y) {  // kind 0 down, 1 up, 2 move
-    Time delay = Seconds(t) - Simulator::Now();
+  // the network events' times: integer ns, as every time the glue is handed
+  void At(int64_t t, uint32_t node, int kind, double x, double y) {  // kind 0 down, 1 up, 2 move
+    Time delay = FromNow(t);
     if (kind == 2) Simulator::Schedule(delay, &Net::Move, this, node, x, y);
     else Simulator::Schedule(delay, &Net::SetDown, this, node, kind == 0);
   }
 
-  void PathAt(double t, int flow, const std::vector<uint32_t>& path) { pathChanges.push_back({t, {flow, path}}); }
+  void PathAt(int64_t t, int flow, const std::vector<uint32_t>& path) { pathChanges.push_back({t, {flow, path}}); }
 
   // a loss burst from t to `until` on `ids` (empty: every link), of model `kind` with `params`
-  void BurstAt(double t, double until, const std::vector<int>& ids, int kind, const std::vector<double>& params) {
-    Simulator::Schedule(Seconds(t) - Simulator::Now(), &Net::Burst, this, ids, kind, params);
-    Simulator::Schedule(Seconds(until) - Simulator::Now(), &Net::Burst, this, ids, 0, params);
+  void BurstAt(int64_t t, int64_t until, const std::vector<int>& ids, int kind, const std::vector<double>& params) {
+    Simulator::Schedule(FromNow(t), &Net::Burst, this, ids, kind, params);
+    Simulator::Schedule(FromNow(until), &Net::Burst, this, ids, 0, params);
   }
 
   void Burst(std::vector<int> ids, int kind, std::vector<double> params) {
@@ -331,8 +345,8 @@ class Net {
   }
 
   // the data rate from t (an 802.11b mode name) on every node's constant-rate manager
-  void RateAt(double t, const std::string& mode) {
-    Simulator::Schedule(Seconds(t) - Simulator::Now(), &Net::SetRate, this, mode);
+  void RateAt(int64_t t, const std::string& mode) {
+    Simulator::Schedule(FromNow(t), &Net::SetRate, this, mode);
   }
 
   void SetRate(std::string mode) {
@@ -340,11 +354,11 @@ class Net {
       DynamicCast<WifiNetDevice>(devices.Get(i))->GetRemoteStationManager()->SetAttribute("DataMode", StringValue(mode));
   }
 
-  void RerouteAt(double t) { Simulator::Schedule(Seconds(t) - Simulator::Now(), &Net::Reroute, this, t); }
+  void RerouteAt(int64_t t) { Simulator::Schedule(FromNow(t), &Net::Reroute, this, t); }
 
   // routing catches up: the flows' paths as of `t` (empty: no route), and the static host
   // routes of every node rewritten along them
-  void Reroute(double t) {
+  void Reroute(int64_t t) {
     for (auto& c : pathChanges) {
       if (c.first != t) continue;
       std::vector<uint32_t>& path = paths[c.second.first];
@@ -386,7 +400,7 @@ class Net {
 
   void Send(int flow, int seq, uint32_t bytes, double mu) {
     Ptr<Packet> p = Create<Packet>(bytes);
-    double now = Simulator::Now().GetSeconds();
+    int64_t now = NowNs();
     uint64_t uid = p->GetUid();
     uint32_t src = paths[flow][0];
     if (paths[flow].size() < 2) {  // no route (network events): dropped at the source
@@ -400,15 +414,17 @@ class Net {
     if (tx[flow]->Send(p) < 0) Leave(uid, src, 0);  // refused at the socket: the queue below is full
   }
 
-  void SendPeriodic(int flow, double start, double period, double until, uint32_t bytes, int seq0) {
+  void SendPeriodic(int flow, int64_t start, int64_t period, int64_t until, uint32_t bytes, int seq0) {
     int k = 0;
-    for (double t = start; t < until; t = start + (++k) * period)
-      Simulator::Schedule(Seconds(t) - Simulator::Now(), &Net::Send, this, flow, seq0 + k, bytes, 0.0);
+    for (int64_t t = start; t < until; t = start + (++k) * period)
+      Simulator::Schedule(FromNow(t), &Net::Send, this, flow, seq0 + k, bytes, 0.0);
   }
 
-  void SendAt(double t, int flow, int seq, uint32_t bytes, double mu) {  // now if t is within the 1 ns RunAhead may have gone past
-    Time delay = Seconds(t) - Simulator::Now();
-    Simulator::Schedule(delay.IsNegative() ? Seconds(0) : delay, &Net::Send, this, flow, seq, bytes, mu);
+  // false, and nothing sent, if t is before now: the caller raises (no send is moved in time)
+  bool SendAt(int64_t t, int flow, int seq, uint32_t bytes, double mu) {
+    if (t < NowNs()) return false;
+    Simulator::Schedule(FromNow(t), &Net::Send, this, flow, seq, bytes, mu);
+    return true;
   }
 
   // the packet reaches the interface queue of `node` (its source, or a relay that received
@@ -449,7 +465,7 @@ class Net {
     auto it = inflight.find(uid);
     if (it == inflight.end()) return;
     Fate f = it->second.fate;
-    f.at = Simulator::Now().GetSeconds();
+    f.at = NowNs();
     f.reason = reason;
     fates.push_back(f);
     inflight.erase(it);
@@ -563,23 +579,26 @@ class Net {
     return total;
   }
 
-  void RunUntil(double t) {
-    Simulator::Stop(Seconds(t) - Simulator::Now());
+  void RunUntil(int64_t t) {
+    Simulator::Stop(FromNow(t));
     Simulator::Run();
   }
 
-  // every event before `limit` (at it too if `inclusive`), stopping after the first one that
-  // settles a packet's fate; true if it stopped there (the caller hands the packet on and
-  // asks again). A stop event 1 ns before or after `limit`: ns-3's resolution.
-  bool RunAhead(double limit, bool inclusive) {
+  // every event before `limit` [ns] (at it too if `inclusive`), stopping after the first one
+  // that settles a packet's fate; true if it stopped there (the caller hands the packet on and
+  // asks again). Integer time: before `limit` is at or before limit − 1. The stop event sits
+  // at that last time, so the clock never passes it, and runs after the events already
+  // scheduled there; one that those schedule at the same time is run by the next round.
+  bool RunAhead(int64_t limit, bool inclusive) {
+    int64_t last = inclusive ? limit : limit - 1;
     size_t before = fates.size();
-    Time stop = Seconds(limit) + NanoSeconds(inclusive ? 1 : -1);
-    if (stop <= Simulator::Now() || NextEventTime() > stop.GetSeconds()) return false;
     haltOnFate = true;
-    EventId e = Simulator::Stop(stop - Simulator::Now());
-    Simulator::Run();
+    while (fates.size() == before && NextEventNs() <= last) {
+      EventId e = Simulator::Stop(FromNow(last));
+      Simulator::Run();
+      Simulator::Remove(e);  // (not Cancel: a cancelled event stays queued, and NextEventNs would see it)
+    }
     haltOnFate = false;
-    Simulator::Cancel(e);
     return fates.size() > before;
   }
 };
@@ -670,7 +689,9 @@ class Ns3Flow:
 
 
 class Ns3Network:
-    """The network on ns-3; ``positions`` name → (x, y) in metres, rates in bit/s."""
+    """The network on ns-3; ``positions`` name → (x, y) in metres, rates in bit/s, times in
+    integer nanoseconds — ns-3's Time is an integer count of them, so what the co-simulation
+    hands over (a grant, a send) is exactly ns-3's time, and no stop or send is nudged."""
 
     def __init__(self, positions: dict[str, tuple[float, float]], tx_range: float, data_rate: float, basic_rate: float,
                  queue_limit: int, cw_min: int, cw_max: int, short_retry_limit: int, long_retry_limit: int,
@@ -717,19 +738,19 @@ class Ns3Network:
         self.flows.append(flow)
         return flow
 
-    def at(self, t: float, kind: str, node: str, position: tuple[float, float] | None = None) -> None:
+    def at(self, t: int, kind: str, node: str, position: tuple[float, float] | None = None) -> None:
         """At ``t``: ``down`` (the node's radio off: it is placed out of every range, what it
         had queued is dropped ``link down``), ``up``, or ``move`` to ``position``."""
         x, y = position or (0.0, 0.0)
-        self.net.At(float(t), self.index[node], {"down": 0, "up": 1, "move": 2}[kind], float(x), float(y))
+        self.net.At(_ns(t), self.index[node], {"down": 0, "up": 1, "move": 2}[kind], float(x), float(y))
 
-    def reroute_at(self, t: float, paths: dict[Ns3Flow, list[str]]) -> None:
+    def reroute_at(self, t: int, paths: dict[Ns3Flow, list[str]]) -> None:
         """At ``t`` the flows take these paths ([]: no route) and every node's static routes follow."""
         for flow, path in paths.items():
-            self.net.PathAt(float(t), flow.index, self._path_vec([self.index[n] for n in path]))
-        self.net.RerouteAt(float(t))
+            self.net.PathAt(_ns(t), flow.index, self._path_vec([self.index[n] for n in path]))
+        self.net.RerouteAt(_ns(t))
 
-    def burst_at(self, t: float, until: float, links: list[tuple[str, str]] | None, loss: tuple[str, dict]) -> None:
+    def burst_at(self, t: int, until: int, links: list[tuple[str, str]] | None, loss: tuple[str, dict]) -> None:
         """A loss burst from ``t`` to ``until`` on ``links`` (None: every link): ``loss`` as in
         the constructor, instead of the links' own model."""
         kind, v = loss
@@ -737,12 +758,12 @@ class Ns3Network:
         values = [v.get("p", 0.0), v.get("p_gb", 0.0), v.get("p_bg", 0.0), v.get("loss_good", 0.0), v.get("loss_bad", 1.0)]
         import cppyy
 
-        self.net.BurstAt(float(t), float(until), cppyy.gbl.std.vector["int"](ids),
+        self.net.BurstAt(_ns(t), _ns(until), cppyy.gbl.std.vector["int"](ids),
                          {"none": 0, "bernoulli": 1, "gilbert_elliott": 2}[kind], cppyy.gbl.std.vector["double"](values))
 
-    def rate_at(self, t: float, rate: float) -> None:
+    def rate_at(self, t: int, rate: float) -> None:
         """The data rate [bit/s, an 802.11b rate] from ``t`` on."""
-        self.net.RateAt(float(t), _RATES[rate])
+        self.net.RateAt(_ns(t), _RATES[rate])
 
     def link(self, a: str, b: str) -> Ns3Link:
         if (a, b) not in self.links:
@@ -751,13 +772,15 @@ class Ns3Network:
             self.link_list.append(link)
         return self.links[(a, b)]
 
-    def send_periodic(self, flow: Ns3Flow, start: float, period: float, until: float, size: int, seq0: int = 0) -> None:
+    def send_periodic(self, flow: Ns3Flow, start: int, period: int, until: int, size: int, seq0: int = 0) -> None:
         """Packets of ``size`` bytes (the MAC payload) at start + k·period < until."""
-        self.net.SendPeriodic(flow.index, start, period, until, self._datagram(size), seq0)
+        self.net.SendPeriodic(flow.index, _ns(start), _ns(period), _ns(until), self._datagram(size), seq0)
 
-    def send_at(self, t: float, flow: Ns3Flow, seq: int, size: int, mu: float = 0.0) -> None:
-        """A packet at ``t`` whose header carries the source's delay price ``mu``."""
-        self.net.SendAt(t, flow.index, seq, self._datagram(size), float(mu))
+    def send_at(self, t: int, flow: Ns3Flow, seq: int, size: int, mu: float = 0.0) -> None:
+        """A packet at ``t`` whose header carries the source's delay price ``mu``; one stamped
+        before ns-3's now is a CausalityError (it is not moved to now)."""
+        if not self.net.SendAt(_ns(t), flow.index, seq, self._datagram(size), float(mu)):
+            raise CausalityError(f"ns-3: a packet of flow {flow.name!r} sent at t = {t} ns, before ns-3's now {self.now} ns")
 
     @staticmethod
     def _datagram(size: int) -> int:
@@ -765,29 +788,32 @@ class Ns3Network:
             raise ValueError(f"a {size}-byte packet cannot hold the {HEADERS} bytes of LLC, IP and UDP headers ns-3 adds")
         return size - HEADERS
 
-    def run(self, until: float) -> None:
-        self.net.RunUntil(until)
+    def run(self, until: int) -> None:
+        """Every event before ``until``; the clock ends at it."""
+        self.net.RunUntil(_ns(until))
 
-    def run_ahead(self, limit: float, inclusive: bool) -> bool:
+    def run_ahead(self, limit: int, inclusive: bool) -> bool:
         """Events before ``limit`` (and at it if ``inclusive``), halting after the first that
-        settles a packet: True then (new entries in :meth:`fates`)."""
-        return bool(self.net.RunAhead(limit, inclusive))
+        settles a packet: True then (new entries in :meth:`fates`). The clock stays at or
+        before the last time it may run (no nudge past ``limit``)."""
+        return bool(self.net.RunAhead(_ns(limit), bool(inclusive)))
 
-    def next_event_time(self) -> float:
-        return float(load().NextEventTime())
+    def next_event_time(self) -> int | None:
+        """When ns-3's next event is [ns], None if nothing is scheduled."""
+        t = int(load().NextEventNs())
+        return None if t == _NEVER else t
 
     @property
-    def now(self) -> float:
-        import cppyy
+    def now(self) -> int:
+        """ns-3's clock [ns]."""
+        return int(load().NowNs())
 
-        return float(cppyy.gbl.ns3.Simulator.Now().GetSeconds())
+    def fates(self) -> list[tuple[int, int, int, int, str | None, float, float]]:
+        """(flow, seq, sent [ns], at [ns], drop reason or None, header price, its first hop's
+        part) of every packet whose fate is known."""
+        return [(f.flow, f.seq, int(f.sent), int(f.at), _REASONS[f.reason], f.price, f.first) for f in self.net.fates]
 
-    def fates(self) -> list[tuple[int, int, float, float, str | None, float, float]]:
-        """(flow, seq, sent, at, drop reason or None, header price, its first hop's part) of
-        every packet whose fate is known."""
-        return [(f.flow, f.seq, f.sent, f.at, _REASONS[f.reason], f.price, f.first) for f in self.net.fates]
-
-    def take_fates(self) -> list[tuple[int, int, float, float, str | None, float, float]]:
+    def take_fates(self) -> list[tuple[int, int, int, int, str | None, float, float]]:
         """:meth:`fates` since the last call, forgotten here (bounded memory over a long run)."""
         out = self.fates()
         self.net.fates.clear()
@@ -798,6 +824,7 @@ class Ns3Network:
         return int(self.net.inflight.size())
 
     def airtime(self, until: float) -> float:
+        """The share of [0, ``until`` s] some frame was on the air."""
         return float(self.net.Airtime(until)) / until if until > 0 else math.nan
 
     def close(self) -> None:

@@ -68,6 +68,7 @@ from cosim.adaptation.price_steps import RelativeStep
 from cosim.analysis.settling import settle_time
 from cosim.federates.rti import Time
 from cosim.federates.series import DecimatedSeries
+from network.clock import to_ns
 from network.conflict import link_order
 
 # a delay price whose violation keeps its sign speeds up to this many times γ: above a MAC's
@@ -253,7 +254,8 @@ class CrossLayerFederate:
             self._stamp_neighbour_prices()
         # NOTES: without a floor on σ the iteration diverges (μ = 0 at the start → σ → 0)
         self.sigma_min = self.bits / (10 * max(lp.D for lp in loops))
-        self._next: Time = (a.update_period, 0)
+        self._update = to_ns(a.update_period)  # [ns]: updates at exactly k·update_period
+        self._next: Time = (self._update, 0)
         self.trace = trace
         if trace is not None:
             self._link_channel = trace.channel("/adaptation/links", TRACE_LINK_SCHEMA)
@@ -366,7 +368,7 @@ class CrossLayerFederate:
                 self.links[index[key]].c, self.links[index[key]].attempts_ref = float(c), float(a)
 
     def time_advance_grant(self, time: Time) -> None:
-        t = time[0]
+        t = time[0] / 1e9
         self.network_federate.measure_delays(t, self.params.window)
         changed = False
         for flow in self.flows:  # routes change when the network does (network.events)
@@ -394,7 +396,7 @@ class CrossLayerFederate:
             self._table_one_step(loop, t)
         if tuned:
             self.sigma_min = self.bits / (10 * max(lp.D for lp in self.loops))
-        self._next = (t + self.params.update_period, 0)
+        self._next = (time[0] + self._update, 0)
 
     # ---------------------------------------------------------------- the entities
 

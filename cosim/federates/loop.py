@@ -110,7 +110,7 @@ class PlantNode:
         self.reference, self.noise, self.flow = reference, noise, sensor_flow
         self.record, self.trace, self.trace_format = record, trace, trace_format
         self.has_disturbance = noise is not None
-        self._next: Time = (0.0, SENSE)
+        self._next: Time = (0, SENSE)
         self._seq = 0
         self._control = 0.0  # newest control received
         self._control_seq = -1
@@ -126,13 +126,13 @@ class PlantNode:
             self._control_sent = packet.sent
 
     def time_advance_grant(self, time: Time) -> None:
-        t, phase = time
+        t, phase = time[0] / 1e9, time[1]
         T = self.clock.instant(t)
         if phase == SENSE:
             self._y = y = self.model.y[0]
             self.rti.send(self.network, Packet(self.flow, self._seq, t, y), time)
             self._seq += 1
-            self._next = (t, ACTUATE)
+            self._next = (time[0], ACTUATE)
             return
         model = self.model
         u = self._control
@@ -147,7 +147,7 @@ class PlantNode:
             age = t - self._control_sent if self._control_seq >= 0 else -1.0
             self.trace(t, self.trace_format % (t, self.clock.k, r, y, r - y, u, w, T, age))
         model.step(t, T)
-        self._next = (self.clock.next_t, SENSE)
+        self._next = (self.clock.next_ns, SENSE)
 
 
 class ControllerNode:
@@ -166,7 +166,7 @@ class ControllerNode:
         self.name = name
         self.rti, self.network, self.model, self.clock = rti, network, model, clock
         self.reference, self.flow = reference, control_flow
-        self._next: Time = (0.0, CONTROL)
+        self._next: Time = (0, CONTROL)
         self._seq = 0
         self._sample = 0.0
         self._sample_seq = -1
@@ -180,14 +180,14 @@ class ControllerNode:
             self._sample = packet.value
 
     def time_advance_grant(self, time: Time) -> None:
-        t = time[0]
+        t = time[0] / 1e9
         T = self.clock.instant(t)
         model = self.model
         model.u[0] = self.reference(t, self.clock.k) - self._sample
         model.step(t, T)
         self.rti.send(self.network, Packet(self.flow, self._seq, t, model.y[0]), time)
         self._seq += 1
-        self._next = (self.clock.next_t, CONTROL)
+        self._next = (self.clock.next_ns, CONTROL)
 
 
 class _Port:
@@ -273,7 +273,7 @@ class WavePlantNode(PlantNode):
         super().__init__(*args, **kwargs)
         self.side, self.port, self.n = side, port, n_states
         self.probe = isinstance(port, _ProbePort)
-        self._next = (0.0, ACTUATE)
+        self._next = (0, ACTUATE)
 
     def receive(self, packet: Packet, time: Time) -> None:
         if self.side.rx.push(packet.value, packet.seq, packet.period):
@@ -281,7 +281,7 @@ class WavePlantNode(PlantNode):
             self._control_sent = packet.sent
 
     def time_advance_grant(self, time: Time) -> None:
-        t = time[0]
+        t = time[0] / 1e9
         T = self.clock.instant(t)
         model = self.model
         y = model.y
@@ -306,7 +306,7 @@ class WavePlantNode(PlantNode):
             self.trace(t, self.trace_format % (t, k, r, y_now, r - y_now, tau, w, T, age))
         model.step(t, T)
         self.rti.send(self.network, Packet(self.flow, k, t, v_p, T), time)
-        self._next = (self.clock.next_t, ACTUATE)
+        self._next = (self.clock.next_ns, ACTUATE)
 
 
 class WaveControllerNode(ControllerNode):
@@ -322,7 +322,7 @@ class WaveControllerNode(ControllerNode):
         self.side.rx.push(packet.value, packet.seq, packet.period)
 
     def time_advance_grant(self, time: Time) -> None:
-        t = time[0]
+        t = time[0] / 1e9
         T = self.clock.instant(t)
         model = self.model
         y = model.y
@@ -333,4 +333,4 @@ class WaveControllerNode(ControllerNode):
         model.u[0] = e
         model.step(t, T)
         self.rti.send(self.network, Packet(self.flow, self.clock.k, t, u_c, T), time)
-        self._next = (self.clock.next_t, CONTROL)
+        self._next = (self.clock.next_ns, CONTROL)

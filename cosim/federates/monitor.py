@@ -13,6 +13,8 @@ from __future__ import annotations
 
 from typing import Callable
 
+from network.clock import to_ns
+
 from cosim.federates.rti import Time
 from cosim.federates.series import DecimatedSeries
 
@@ -65,16 +67,17 @@ class NetworkMonitor:
     def __init__(self, network, window: float, write: Callable[[float, dict], None] | None = None) -> None:
         self.network = network
         self.window = window
+        self._window = to_ns(window)  # [ns]: the k-th row at exactly k windows
         self.windows = NetworkWindows([f.name for f in network.flows])
         self.write = write
         self._k = 1
         self._last = -1.0
 
     def next_event_time(self) -> Time:
-        return (self._k * self.window, 0)
+        return (self._k * self._window, 0)
 
     def time_advance_grant(self, time: Time) -> None:
-        self.snapshot(time[0])
+        self.snapshot(time[0] / 1e9)
         self._k += 1
 
     def receive(self, message, time: Time) -> None:

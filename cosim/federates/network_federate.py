@@ -5,7 +5,9 @@ Two kinds, driven the same way by the RTI: :class:`ChannelFederate` wraps a simp
 wireless simulator (:class:`network.Network`, its own event kernel inside). A packet handed
 over at logical time (t, phase) arrives at (t_arrival, 0), or at (t, phase) itself when
 nothing delays it, so a zero-delay packet is still seen within the same sampling instant
-(see :mod:`cosim.federates.rti`). Conservation holds: every packet sent is delivered, dropped with a
+(see :mod:`cosim.federates.rti`). Logical times are integer nanoseconds; what a delivery
+records (its time and delay, in the trace and the flows' statistics) stays in float seconds,
+as the network computed it. Conservation holds: every packet sent is delivered, dropped with a
 reason, or still in the network.
 """
 
@@ -18,6 +20,7 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 from network import Channel
+from network.clock import latest, to_ns
 from network.links import CHANNEL_LOSS
 from network.sketch import DelaySketch
 
@@ -97,14 +100,14 @@ class NetworkFederate:
         self.flows.append(flow)
         return flow
 
-    def _deliver(self, packet: Packet, time: Time) -> bool:
-        """Count the packet delivered and pass it on; True if that changed the receiver's request."""
+    def _deliver(self, packet: Packet, time: Time, at: float, delay: float) -> bool:
+        """Count the packet delivered at ``at`` s (logical time ``time``), ``delay`` s after it
+        was sent, and pass it on; True if that changed the receiver's request."""
         flow = packet.flow
-        delay = time[0] - packet.sent
         flow.delivered += 1
         flow.delays.add(delay)
         if self.on_packet is not None:
-            self.on_packet("deliver", time[0], flow.name, packet.seq, delay, "", "")
+            self.on_packet("deliver", at, flow.name, packet.seq, delay, "", "")
         return self.rti.send(flow.receiver, packet, time)
 
     def summary(self, duration: float) -> dict:
@@ -141,19 +144,21 @@ class InFlightFederate(NetworkFederate):
 
     def __init__(self, rti: RTI, on_packet: PacketHook | None = None) -> None:
         super().__init__(rti, on_packet)
-        self._in_flight: list[tuple[Time, int, Packet]] = []
+        self._in_flight: list[tuple[Time, int, Packet, float, float]] = []
 
     def next_event_time(self) -> Time | None:
         return self._in_flight[0][0] if self._in_flight else None
 
-    def _arrives(self, packet: Packet, arrival: float, order: int, time: Time) -> None:
-        """``packet`` arrives at ``arrival`` s (within the current instant if not later)."""
-        heapq.heappush(self._in_flight, (time if arrival <= time[0] else (arrival, 0), order, packet))
+    def _arrives(self, packet: Packet, arrival: int, order: int, time: Time, at: float, delay: float) -> None:
+        """``packet`` arrives at ``arrival`` ns (within the current instant if not later): at
+        ``at`` s, ``delay`` s after it was sent."""
+        heapq.heappush(self._in_flight, (time if arrival <= time[0] else (arrival, 0), order, packet, at, delay))
 
     def time_advance_grant(self, time: Time) -> None:
         queue = self._in_flight
         while queue and queue[0][0] <= time:
-            self._deliver(heapq.heappop(queue)[2], time)
+            _, _, packet, at, delay = heapq.heappop(queue)
+            self._deliver(packet, time, at, delay)
 
     @property
     def in_flight(self) -> int:
@@ -175,12 +180,12 @@ class ChannelFederate(InFlightFederate):
         if arrival is None:
             flow.drop(CHANNEL_LOSS)
             if self.on_packet is not None:
-                self.on_packet("drop", time[0], flow.name, packet.seq, 0.0, CHANNEL_LOSS, "")
+                self.on_packet("drop", time[0] / 1e9, flow.name, packet.seq, 0.0, CHANNEL_LOSS, "")
             return
         if self.on_packet is not None:
-            self.on_packet("send", time[0], flow.name, packet.seq, 0.0, "", "")
+            self.on_packet("send", time[0] / 1e9, flow.name, packet.seq, 0.0, "", "")
         self._seq += 1
-        self._arrives(packet, arrival, self._seq, time)
+        self._arrives(packet, arrival, self._seq, time, arrival / 1e9, (arrival - time[0]) / 1e9)
 
 
 class HeaderFederate(NetworkFederate):
@@ -251,6 +256,11 @@ class PacketFederate(HeaderFederate):
     (:meth:`cosim.federates.rti.RTI.lookahead`), and every packet that reached its destination goes
     to the receiving endpoint stamped with the grant its arrival event would have had.
     Packets from the endpoints are sent into the network at their grant time.
+
+    The kernel's clock is float seconds; a kernel event at t belongs to logical time
+    ``to_ns(t)`` (:mod:`network.clock`), so "through n" is through ``latest(n)``. A packet
+    whose MAC airtimes add up to a sampling instant ends an ulp either side of it; rounded,
+    it is at the instant, and the network (joined first) delivers it before the endpoints act.
     """
 
     kind = "packet"
@@ -259,7 +269,7 @@ class PacketFederate(HeaderFederate):
         super().__init__(rti, on_packet)
         self.network = network
         self.packet_size = packet_size
-        self._grant: Time = (0.0, 0)
+        self._grant: Time = (0, 0)
         network.on_deliver = self._delivered
         network.on_drop = self._dropped
         network.on_event = self._event if on_packet is not None else None
@@ -276,32 +286,42 @@ class PacketFederate(HeaderFederate):
         t = self.network.next_event_time()
         if t is None:
             return None
+        n = to_ns(t)
         now = self.rti.now
-        return (t, 0) if t > now[0] else now
+        return (n, 0) if n > now[0] else now
 
     def receive(self, packet: Packet, time: Time) -> None:
         packet.flow.sent += 1
         self._stamp_echo(packet)
         flow = packet.flow
-        self.network.send(flow.net_flow, self.packet_size, packet, now=time[0], seq=packet.seq, mu=flow.mu)
+        self.network.send(flow.net_flow, self.packet_size, packet, now=time[0] / 1e9, seq=packet.seq, mu=flow.mu)
 
     def time_advance_grant(self, time: Time) -> None:
         self._grant = time
-        self.network.run(time[0])
+        n = time[0]
+        sim = self.network.sim
+        self.network.run(n / 1e9)  # the clock at the instant: a packet sent in it enters at t as the endpoints stamp it
+        edge = latest(n)
+        while True:  # and the events after it that round to it: all of logical time n is this grant's
+            sim.run_ahead(edge, True)
+            if not sim.halted:
+                break
         # then every later event of the network's kernel that would be its next grant anyway
         # (RTI.lookahead): one grant instead of one per MAC event, the same order of events
-        sim = self.network.sim
-        sim.run_ahead(*self.rti.lookahead())
-        if sim.now > time[0]:
-            self.rti.ran_ahead((sim.now, 0))
+        limit, inclusive = self.rti.lookahead()
+        sim.run_ahead(latest(limit if inclusive else limit - 1), True)
+        reached = to_ns(sim.now)
+        if reached > n:
+            self.rti.ran_ahead((reached, 0))
 
     def _delivered(self, net_packet, now: float) -> None:
         packet = net_packet.payload
         self._read_headers(packet, now, net_packet.price, net_packet.first_price)
         grant = self._grant
-        if now != grant[0]:  # run ahead: the grant this event would have had
-            grant = (now, 0)
-        if self._deliver(packet, grant):  # the receiver's request moved: RTI.lookahead may have shrunk
+        n = to_ns(now)
+        if n != grant[0]:  # run ahead: the grant this event would have had
+            grant = (n, 0)
+        if self._deliver(packet, grant, now, now - packet.sent):  # the receiver's request moved: RTI.lookahead may have shrunk
             self.network.sim.halted = True
 
     def _dropped(self, net_packet, link, reason) -> None:

@@ -15,6 +15,8 @@ from typing import Any
 
 import numpy as np
 
+from network.clock import to_ns
+
 from cosim.errors import ConfigError
 from cosim.federates.network_federate import Flow, HeaderFederate, Packet, PacketHook
 from cosim.federates.rti import RTI, Time
@@ -81,20 +83,22 @@ def ns3_network_study(experiment: Experiment, periods: list[float], duration: fl
                                        (f"{loop.name}/control", loop.controller.node, loop.plant.node)):
                     flow = net.add_flow(name, topology.route(src, dst, spec.routes.get(name)))
                     if phase:
-                        net.send_at(0.0, flow, 0, spec.packet_size)  # t = 0, the loop's first instant
-                    net.send_periodic(flow, T + phase if phase else 0.0, T, duration, spec.packet_size, seq0=1 if phase else 0)
+                        net.send_at(0, flow, 0, spec.packet_size)  # t = 0, the loop's first instant
+                    # the instants as a SamplingClock makes them: integer ns, T + φ then every T
+                    start = to_ns(T) + to_ns(phase) if phase else 0
+                    net.send_periodic(flow, start, to_ns(T), to_ns(duration), spec.packet_size, seq0=1 if phase else 0)
                     flows.append(flow)
-            net.run(duration)
+            net.run(to_ns(duration))
             fates = net.fates()
             airtime = net.airtime(duration)
             in_network = net.in_network
         finally:
             net.close()
-        delays = np.array([at - sent for _, _, sent, at, reason, *_ in fates if reason is None])
+        delays = np.array([(at - sent) / 1e9 for _, _, sent, at, reason, *_ in fates if reason is None])
         per_flow = {f.index: {"delivered": [], "lost": 0} for f in flows}
         for index, _, sent, at, reason, *_ in fates:
             if reason is None:
-                per_flow[index]["delivered"].append(at - sent)
+                per_flow[index]["delivered"].append((at - sent) / 1e9)
             else:
                 per_flow[index]["lost"] += 1
         sent = len(fates) + in_network
@@ -170,28 +174,30 @@ class Ns3Federate(HeaderFederate):
 
         positions, down = dict(self.topology.positions), set()
         base = self.topology
-        timeline = sorted([(f.at, 0, i, f) for i, f in enumerate(faults)] +
-                          [(f.until, 0, i, None) for i, f in enumerate(faults) if f.until is not None] +
-                          [(f.at + detection, 1, i, f) for i, f in enumerate(faults) if f.kind in ("down", "up", "move")],
+        # the rows keep the experiment's times [s]; ns-3 and the order get them in ns
+        timeline = sorted([(to_ns(f.at), 0, i, f.at, f) for i, f in enumerate(faults)] +
+                          [(to_ns(f.until), 0, i, f.until, None) for i, f in enumerate(faults) if f.until is not None] +
+                          [(to_ns(f.at + detection), 1, i, f.at + detection, f) for i, f in enumerate(faults)
+                           if f.kind in ("down", "up", "move")],
                           key=lambda x: x[:3])
         current = {flow.index: list(flow.path) for flow in self.flows}
         self.events, self._rows, self._write = [], [], write
-        for t, reroute, i, f in timeline:
+        for at, reroute, i, t, f in timeline:
             if f is None:  # the end of a loss burst or of a rate change
                 f = faults[i]
                 row = ({"t": t, "kind": "loss end", "links": self._link_names(f.links)} if f.kind == "loss" else
                        {"t": t, "kind": "rate", "rate": self.capacity, "until": None})
                 if f.kind == "rate":
-                    self.net.rate_at(t, self.capacity)
-                self._rows.append((t, row, None, None))
+                    self.net.rate_at(at, self.capacity)
+                self._rows.append((at, row, None, None))
                 continue
             if f.kind == "loss":
-                self.net.burst_at(t, f.until, list(f.links) if f.links is not None else None, f.loss_model)
-                self._rows.append((t, {"t": t, "kind": "loss", "links": self._link_names(f.links), "until": f.until}, None, None))
+                self.net.burst_at(at, to_ns(f.until), list(f.links) if f.links is not None else None, f.loss_model)
+                self._rows.append((at, {"t": t, "kind": "loss", "links": self._link_names(f.links), "until": f.until}, None, None))
                 continue
             if f.kind == "rate":
-                self.net.rate_at(t, f.rate)
-                self._rows.append((t, {"t": t, "kind": "rate", "rate": f.rate, "until": f.until}, None, None))
+                self.net.rate_at(at, f.rate)
+                self._rows.append((at, {"t": t, "kind": "rate", "rate": f.rate, "until": f.until}, None, None))
                 continue
             if not reroute:
                 if f.kind == "down":
@@ -200,11 +206,11 @@ class Ns3Federate(HeaderFederate):
                     down.discard(f.node)
                 else:
                     positions[f.node] = tuple(f.position)
-                self.net.at(t, f.kind, f.node, f.position)
+                self.net.at(at, f.kind, f.node, f.position)
                 row = {"t": t, "kind": f.kind, "node": f.node}
                 if f.kind == "move":
                     row["position"] = list(f.position)
-                self._rows.append((t, row, None, (dict(positions), set(down))))
+                self._rows.append((at, row, None, (dict(positions), set(down))))
                 continue
             g = Topology(positions, base.tx_range, base.cs_range).graph
             live = g.subgraph(n for n in g.nodes if n not in down)
@@ -220,10 +226,10 @@ class Ns3Federate(HeaderFederate):
                         path = []
                 if path != current[flow.index]:
                     current[flow.index] = changed[flow] = path
-            self.net.reroute_at(t, {flow.net_flow: path for flow, path in changed.items()})
+            self.net.reroute_at(at, {flow.net_flow: path for flow, path in changed.items()})
             row = {"t": t, "kind": "reroute", "flows": {flow.name: path for flow, path in changed.items()},
                    "unreachable": sorted(flow.name for flow in self.flows if not current[flow.index])}
-            self._rows.append((t, row, changed, None))
+            self._rows.append((at, row, changed, None))
 
     def _link_names(self, links) -> list[str] | None:
         """A burst's links as the Python network names them (those of its topology), None: every link."""
@@ -232,12 +238,13 @@ class Ns3Federate(HeaderFederate):
         graph = self.topology.graph
         return [f"{a}->{b}" for a, b in links if graph.has_edge(a, b)]
 
-    def _events_due(self, now: float) -> None:
-        """The logged events up to ``now``: routes of the Python side follow, losses snapshot."""
+    def _events_due(self, now: int) -> None:
+        """The logged events up to ``now`` [ns]: routes of the Python side follow, losses snapshot."""
         from network.topology import Topology
 
         while self._rows and self._rows[0][0] <= now:
-            t, row, changed, state = self._rows.pop(0)
+            _, row, changed, state = self._rows.pop(0)
+            t = row["t"]
             if state is not None:  # the Python mirror of the network (for the cross-layer's conflicts)
                 positions, down = state
                 base = self.net.topology
@@ -259,11 +266,12 @@ class Ns3Federate(HeaderFederate):
                 self._write(t, row)
 
     def next_event_time(self) -> Time | None:
-        t = self.net.next_event_time()
-        due = self._rows[0][0] if self.events is not None and self._rows else math.inf
-        if (math.isinf(t) or not self._packets) and math.isinf(due):
+        t = self.net.next_event_time() if self._packets else None
+        due = self._rows[0][0] if self.events is not None and self._rows else None
+        if t is None or (due is not None and due < t):
+            t = due
+        if t is None:
             return None  # nothing of ours in ns-3: its own events (none after the start) can wait
-        t = min(due, t if self._packets else math.inf)
         now = self.rti.now
         return (t, 0) if t > now[0] else now
 
@@ -274,30 +282,30 @@ class Ns3Federate(HeaderFederate):
         self._id += 1
         self._packets[self._id] = packet
         if self.on_packet is not None:
-            self.on_packet("send", time[0], flow.name, packet.seq, 0.0, "", "")
-        self.net.send_at(time[0], flow.net_flow, self._id, self.packet_size, flow.mu)
+            self.on_packet("send", time[0] / 1e9, flow.name, packet.seq, 0.0, "", "")
+        self.net.send_at(time[0], flow.net_flow, self._id, self.packet_size, flow.mu)  # (ns-3's time: the grant's ns)
 
     def time_advance_grant(self, time: Time) -> None:
         while True:
             limit, inclusive = self.rti.lookahead()
-            halted = self.net.run_ahead(limit, inclusive)
+            halted = self.net.run_ahead(limit, inclusive)  # ns-3's clock stays within the lookahead
             for index, ident, sent, at, reason, price, first_price in self.net.take_fates():
                 packet = self._packets.pop(ident)
                 flow = self._flows[index]
                 if reason is None:
-                    self._read_headers(packet, at, price, first_price)
-                    self._deliver(packet, (at, 0) if at > time[0] else time)
+                    self._read_headers(packet, at / 1e9, price, first_price)
+                    self._deliver(packet, (at, 0) if at > time[0] else time, at / 1e9, (at - sent) / 1e9)
                 else:
                     flow.drop(reason)
                     if self.on_packet is not None:
-                        self.on_packet("drop", at, flow.name, packet.seq, 0.0, reason, "")
+                        self.on_packet("drop", at / 1e9, flow.name, packet.seq, 0.0, reason, "")
             if not halted:
                 break
         if self.events is not None:
             self._events_due(time[0])
         now = self.net.now
         if now > time[0]:
-            self.rti.ran_ahead((min(now, self.rti.lookahead()[0]), 0))
+            self.rti.ran_ahead((now, 0))
 
     @property
     def in_network(self) -> int:
@@ -314,7 +322,7 @@ class Ns3Federate(HeaderFederate):
         summary = {"mac": "dcf (ns-3)", "airtime": self.net.airtime(duration) if duration > 0 else None, "links": links,
                    "in_network": self.in_network}
         if self.events is not None:
-            self._events_due(duration)
+            self._events_due(to_ns(duration))
             summary["events"] = self.events
         return summary
 

@@ -7,7 +7,10 @@ messages to other federates, which the RTI delivers at once and which may change
 receiver's request. Grants never decrease and a message can never be stamped before the
 current grant, so no federate ever runs ahead of, or receives a message in, its past.
 
-Logical time is a pair ``(t, phase)`` ordered lexicographically. The phase orders the
+Logical time is a pair ``(t, phase)`` ordered lexicographically, t in integer nanoseconds:
+an arrival t_k + d and the sampling instant t_k + T with d = T are then the same time, where
+float seconds put the arrival an ulp either side of the instant and a sample on time was
+used one period late (float seconds only at the edges, :mod:`network.clock`). The phase orders the
 zero-delay cascade of one sampling instant — the plant senses, the controller computes,
 the plant actuates — the way superdense time does in other co-simulation engines, so an
 ``ideal`` network needs no special case. Ties at equal logical time go to the federate
@@ -26,7 +29,9 @@ from __future__ import annotations
 import heapq
 from typing import Any, Protocol
 
-Time = tuple[float, int]
+from network.clock import CausalityError  # noqa: F401 — acting in the past of a grant (the ns-3 glue's too)
+
+Time = tuple[int, int]  # (nanoseconds, phase)
 
 
 class Federate(Protocol):
@@ -44,18 +49,18 @@ class Federate(Protocol):
         """Accept a TSO message stamped ``time`` (>= the current grant)."""
 
 
-class CausalityError(RuntimeError):
-    """A federate tried to act in the past of the current grant."""
+def _not_integer(time: Time) -> bool:
+    return type(time[0]) is not int
 
 
 class RTI:
     def __init__(self) -> None:
-        self.now: Time = (0.0, 0)
+        self.now: Time = (0, 0)
         self._federates: list[Federate] = []
         self._request: list[Time | None] = []
         self._queue: list[tuple[Time, int]] = []  # (requested time, federate handle)
         self._stop = False
-        self._until = float("inf")  # of the current run()
+        self._until = 0             # of the current run() [ns]
         self._granted = -1          # handle of the federate inside its grant
 
     def join(self, federate: Federate) -> int:
@@ -73,6 +78,8 @@ class RTI:
         True if that changed the receiver's time-advance request."""
         if time is None:
             time = self.now
+        elif _not_integer(time):
+            raise TypeError(f"message to {self._federates[handle].name} stamped {time}: logical time is integer nanoseconds")
         elif time < self.now:
             raise CausalityError(f"message to {self._federates[handle].name} stamped {time} before grant {self.now}")
         self._federates[handle].receive(message, time)
@@ -82,6 +89,8 @@ class RTI:
         """Re-read a federate's time-advance request (after it received something); True if it changed."""
         time = self._federates[handle].next_event_time()
         if time != self._request[handle]:
+            if time is not None and _not_integer(time):
+                raise TypeError(f"{self._federates[handle].name} requested {time}: logical time is integer nanoseconds")
             if time is not None and time < self.now:
                 raise CausalityError(f"{self._federates[handle].name} requested {time} before grant {self.now}")
             self._request[handle] = time
@@ -90,7 +99,7 @@ class RTI:
             return True
         return False
 
-    def lookahead(self) -> tuple[float, bool]:
+    def lookahead(self) -> tuple[int, bool]:
         """During a grant: (limit, inclusive) such that every event of the granted federate at
         (t, 0) with t < limit (t <= limit if ``inclusive``) would be its next grant anyway —
         before the smallest other request (ties to the lower handle) and before ``until``."""
@@ -117,12 +126,14 @@ class RTI:
     def stopped(self) -> bool:
         return self._stop
 
-    def run(self, until: float) -> Time:
-        """Grant requests in time order while the smallest is before ``until`` (seconds).
+    def run(self, until: int) -> Time:
+        """Grant requests in time order while the smallest is before ``until`` (nanoseconds).
 
         Calling it again with a later ``until`` continues where it stopped. Returns early,
         between two grants, once :meth:`request_stop` was called.
         """
+        if type(until) is not int:
+            raise TypeError(f"run until {until!r}: logical time is integer nanoseconds")
         self._until = until
         for handle in range(len(self._federates)):
             self.refresh(handle)
@@ -145,6 +156,8 @@ class RTI:
             if nxt is not None:
                 if nxt <= time:
                     raise CausalityError(f"{federate.name} requested {nxt} after being granted {time}")
+                if _not_integer(nxt):
+                    raise TypeError(f"{federate.name} requested {nxt}: logical time is integer nanoseconds")
                 request[handle] = nxt
                 push(queue, (nxt, handle))
         return self.now

@@ -53,15 +53,18 @@ class SamplingClock:
     φ + k·T from then on (independent clocks). Instants are kept in integer nanoseconds, so they do not drift: 160 steps of 12.5 ms
     end at exactly 2 s, not at 1.9999999999999782 s. T_k is therefore a multiple of 1 ns,
     and the same T_k is always the same float (the FMUs cache their exponentials by it).
+    ``next_ns`` is the next instant as the RTI's logical time; ``next_t`` and ``period`` are
+    it and T_k in seconds, for what the federates compute.
     """
 
     def __init__(self, policy: SamplingPolicy, phase: float = 0.0) -> None:
         self.policy = policy
-        self._phase_ns = round(phase * 1e9)
+        self._phase_ns = int(round(phase * 1e9))
         self.k = -1
         self.t = -1.0
         self.period = 0.0
         self.next_t = 0.0
+        self.next_ns = 0
         self._ns = 0
 
     def instant(self, t: float) -> float:
@@ -70,11 +73,11 @@ class SamplingClock:
             self.k += 1
             self.t = t
             if self.k:
-                self._ns = self._next_ns
-            step = max(1, round(self.policy.next_period(t, self.k) * 1e9))
+                self._ns = self.next_ns
+            step = max(1, int(round(self.policy.next_period(t, self.k) * 1e9)))
             if not self.k:
                 step += self._phase_ns  # the first interval is T_0 + φ: the loop's phase
-            self._next_ns = self._ns + step
+            self.next_ns = self._ns + step
             self.period = step / 1e9
-            self.next_t = self._next_ns / 1e9
+            self.next_t = self.next_ns / 1e9
         return self.period

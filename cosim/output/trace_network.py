@@ -21,6 +21,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from network.clock import to_ns
+
 from cosim.errors import ConfigError, SimulationError
 from cosim.federates.network_federate import Flow, InFlightFederate, Packet, PacketHook
 from cosim.federates.rti import RTI, Time
@@ -153,8 +155,10 @@ class TraceNetworkFederate(InFlightFederate):
     """The recorded network: same interface as :class:`~cosim.federates.network_federate.ChannelFederate`.
 
     A packet's fate is decided when it is sent, from the recording; a delivered one arrives
-    at its recorded time, (t, 0), or within the same instant for a zero delay — the logical
-    time the recorded network delivered it at, so the same endpoints see the same run.
+    at its recorded time, (t, 0) with t to the nearest ns (:func:`network.clock.to_ns`, as the
+    recorded network stamped it), or within the same instant for a zero delay — the logical
+    time the recorded network delivered it at, so the same endpoints see the same run, and
+    with its recorded delay.
     """
 
     kind = "trace"
@@ -176,15 +180,15 @@ class TraceNetworkFederate(InFlightFederate):
         flow.sent += 1
         fate = self._fates[flow.index].get(packet.seq)
         if fate is None:
-            raise SimulationError(f"network: packet {packet.seq} of flow {flow.name!r} (sent at t={time[0]:.6g} s) "
+            raise SimulationError(f"network: packet {packet.seq} of flow {flow.name!r} (sent at t={time[0] / 1e9:.6g} s) "
                                   f"is not in the recording {self.recorded.path}")
         if fate[0] == DROP:
             flow.drop(fate[1])
             if self.on_packet is not None:
-                self.on_packet("drop", time[0], flow.name, packet.seq, 0.0, fate[1], "")
+                self.on_packet("drop", time[0] / 1e9, flow.name, packet.seq, 0.0, fate[1], "")
             return
         if self.on_packet is not None:
-            self.on_packet("send", time[0], flow.name, packet.seq, 0.0, "", "")
+            self.on_packet("send", time[0] / 1e9, flow.name, packet.seq, 0.0, "", "")
         if fate[0] == IN_NETWORK:
             self._never += 1
             return
@@ -192,7 +196,7 @@ class TraceNetworkFederate(InFlightFederate):
         if abs(packet.sent + delay - t) > 1e-9 * max(1.0, t):
             raise SimulationError(f"network: packet {packet.seq} of flow {flow.name!r} sent at t={packet.sent:.9g} s, "
                                   f"recorded at {t - delay:.9g} s ({self.recorded.path}); the sampling times differ")
-        self._arrives(packet, t, order, time)
+        self._arrives(packet, to_ns(t), order, time, t, delay)
 
     @property
     def in_flight(self) -> int:

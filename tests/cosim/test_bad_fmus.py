@@ -160,7 +160,7 @@ def test_failed_initialisation_and_half_loaded_experiments_leave_no_folder(tmp_p
 @pytest.mark.parametrize("isolate", [False, True])
 def test_interrupted_run_leaves_no_folder(tmp_path, temp_root, monkeypatch, isolate):
     def interrupted(scenario, duration, progress=True):
-        scenario.rti.run(0.3)
+        scenario.rti.run(300_000_000)  # [ns]
         assert leftovers(temp_root)  # the FMUs are extracted while the run goes
         raise KeyboardInterrupt
 

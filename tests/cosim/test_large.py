@@ -144,5 +144,5 @@ def test_the_network_running_ahead_changes_nothing(tmp_path, monkeypatch):
         return (tmp_path / name / "report.json").read_text(), trace
 
     ahead = run("ahead")
-    monkeypatch.setattr(RTI, "lookahead", lambda self: (float("-inf"), False))
+    monkeypatch.setattr(RTI, "lookahead", lambda self: (-1, False))  # (ns: nothing ahead)
     assert run("one_by_one") == ahead

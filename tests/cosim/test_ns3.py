@@ -20,6 +20,7 @@ from network.simulator import Network
 from network.topology import Topology
 from cosim.cli import main
 from cosim.errors import ConfigError
+from cosim.federates.rti import CausalityError
 from cosim.federates.ns3_network import EXTRA, ns3_network_study
 from cosim.scenario.loading import load_experiment
 
@@ -60,44 +61,72 @@ def cosim_run(out: Path, options: list[str]) -> list[str]:
 
 
 # the glue on a chain a—b—c (200 m apart, 250 m range: a reaches c through b) and a single
-# hop flooded past its queue: per-hop counters and the header's prices, read in the child
+# hop flooded past its queue: per-hop counters and the header's prices, read in the child;
+# the glue's times are integer ns
 CHECKS = """
 from network.ns3 import Ns3Network
+S = 1_000_000_000
 out = {}
 net = Ns3Network({"a": (0, 0), "b": (200, 0), "c": (400, 0)}, 250, 2e6, 1e6, 50, 31, 1023, 7, 4, None, 1)
 f = net.add_flow("f", ["a", "b", "c"])
 ab, bc = f.route
 ab.price, bc.price = 1.0, 2.0
 for k in range(20):
-    net.send_at(0.05 * k, f, k, 260, mu=0.5)
-net.run(0.5)
+    net.send_at(50_000_000 * k, f, k, 260, mu=0.5)
+net.run(S // 2)
 ab.price = 4.0  # from t = 0.5 s on, the first hop stamps 4
-net.run(2.0)
+net.run(2 * S)
 out["chain"] = {"fates": net.fates(), "links": [[l.name, vars(l.stats), l.service_time, l.mu_seen] for l in f.route]}
 net.close()
 net = Ns3Network({"a": (0, 0), "b": (100, 0)}, 250, 2e6, 1e6, 5, 31, 1023, 7, 4, None, 1)
 g = net.add_flow("g", ["a", "b"])
 for k in range(60):
-    net.send_at(0.0, g, k, 260)
-net.run(0.05)
+    net.send_at(0, g, k, 260)
+net.run(50_000_000)
 out["flood"] = {"fates": net.fates(), "link": vars(g.route[0].stats), "in_network": net.in_network}
 net.close()
 for kind, v in (("bernoulli", {"p": 0.3}), ("gilbert_elliott", {"p_gb": 0.05, "p_bg": 0.2, "loss_good": 0.0, "loss_bad": 0.9})):
     net = Ns3Network({"a": (0, 0), "b": (100, 0)}, 250, 2e6, 1e6, 50, 31, 1023, 7, 4, None, 1, loss=(kind, v))
     g = net.add_flow("g", ["a", "b"])
-    net.send_periodic(g, 0.0, 0.005, 40.0, 260)
-    net.run(41.0)
+    net.send_periodic(g, 0, 5_000_000, 40 * S, 260)
+    net.run(41 * S)
     out[kind] = {"fates": [f[4] for f in net.fates()], "link": vars(g.route[0].stats), "in_network": net.in_network}
     net.close()
 for cs in (250, 450):  # a and c hidden from each other, or within carrier sense
     net = Ns3Network({"a": (0, 0), "b": (200, 0), "c": (400, 0)}, 250, 2e6, 1e6, 50, 31, 1023, 7, 4, None, 1, cs_range=cs)
     fa, fc = net.add_flow("fa", ["a", "b"]), net.add_flow("fc", ["c", "b"])
     for f in (fa, fc):
-        net.send_periodic(f, 0.0, 0.01, 10.0, 260)
-    net.run(11.0)
+        net.send_periodic(f, 0, 10_000_000, 10 * S, 260)
+    net.run(11 * S)
     out[f"pair{cs}"] = {"delivered": sum(1 for f in net.fates() if f[4] is None),
                         "attempts": sum(l.stats.attempts for l in net.link_list)}
     net.close()
+# one packet a → b delivered at A ns: run ahead to A − 1 inclusive, to A exclusive, to A
+# inclusive; then a send before ns-3's clock, and one at the limit of a run ahead
+def hop():
+    net = Ns3Network({"a": (0, 0), "b": (100, 0)}, 250, 2e6, 1e6, 50, 31, 1023, 7, 4, None, 1)
+    return net, net.add_flow("h", ["a", "b"])
+net, h = hop()
+net.send_at(1_000_000, h, 0, 260)
+net.run(S)
+A = net.fates()[0][3]
+net.close()
+net, h = hop()
+net.send_at(1_000_000, h, 0, 260)
+steps = [[net.run_ahead(limit, inclusive), net.now, len(net.fates())] for limit, inclusive in ((A - 1, True), (A, False), (A, True))]
+try:
+    net.send_at(A - 1, h, 1, 260)
+    refused = None
+except Exception as e:
+    refused = [type(e).__module__ + "." + type(e).__name__, str(e)]
+net.close()
+net, h = hop()
+net.send_at(1_000_000, h, 0, 260)
+net.run_ahead(A - 1, True)
+net.send_at(A - 1, h, 1, 260)  # the RTI's next grant is at the limit or later
+net.run(S)
+out["exact"] = {"A": A, "steps": steps, "refused": refused, "at_limit": [[seq, sent] for _, seq, sent, *_ in net.fates()]}
+net.close()
 """
 
 # one child process: each job's stdout to <name>.out, exit codes to codes.json
@@ -267,8 +296,8 @@ def test_ns3_hops_count_and_stamp_as_the_python_links_do(ns3_jobs):
     fates = checks["chain"]["fates"]
     assert len(fates) == 20 and all(reason is None for _, _, _, _, reason, _, _ in fates)
     for _, seq, sent, at, _, price, first in fates:
-        assert (first, price) == ((1.0, 3.0) if at < 0.5 else (4.0, 6.0)), (seq, sent, at, price, first)
-    assert any(f[3] < 0.5 for f in fates) and any(f[3] > 0.5 for f in fates)
+        assert (first, price) == ((1.0, 3.0) if at < 500_000_000 else (4.0, 6.0)), (seq, sent, at, price, first)
+    assert any(f[3] < 500_000_000 for f in fates) and any(f[3] > 500_000_000 for f in fates)
     for name, stats, service, mu in checks["chain"]["links"]:
         assert stats["sent"] == stats["delivered"] == 20 and not stats["dropped"], name
         # the next node has the frame at the DATA's end; its sender's service ends at the ACK
@@ -280,6 +309,25 @@ def test_ns3_hops_count_and_stamp_as_the_python_links_do(ns3_jobs):
     assert link["sent"] == 60 and link["dropped"] == {"queue full": len(lost)}
     assert link["delivered"] + len(lost) + flood["in_network"] == 60
     assert link["delivered"] == sum(1 for f in flood["fates"] if f[4] is None)
+
+
+@needs_ns3
+def test_ns3_runs_ahead_exactly_to_its_limit_and_refuses_a_send_in_its_past(ns3_jobs):
+    """Times are integer ns on both sides: a run ahead to the instant A of a delivery runs it
+    only when inclusive, and ns-3's clock never passes the limit (no ±1 ns stop), so a send
+    at the limit — where the RTI grants next — is in ns-3's present; one before ns-3's clock
+    is a CausalityError naming the flow and both times, not moved to now."""
+    exact = json.loads(ns3_jobs["checks"])["exact"]
+    A = exact["A"]
+    assert A > 1_000_000
+    (before, now0, n0), (exclusive, now1, n1), (inclusive, now2, n2) = exact["steps"]
+    assert (before, n0) == (False, 0) and now0 <= A - 1
+    assert (exclusive, n1) == (False, 0) and now1 <= A - 1
+    assert (inclusive, n2) == (True, 1) and now2 == A
+    kind, message = exact["refused"]
+    assert kind == "network.clock.CausalityError" and CausalityError.__module__ == "network.clock"
+    assert "'h'" in message and f"{A - 1} ns" in message and f"now {A} ns" in message
+    assert exact["at_limit"] == [[0, 1_000_000], [1, A - 1]]  # sent when stamped
 
 
 @needs_ns3

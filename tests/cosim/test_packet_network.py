@@ -87,3 +87,34 @@ def test_cosim_network_cli_prints_one_row_per_period(tmp_path):
     assert rows[1]["utilization"] == pytest.approx(2 * rows[0]["utilization"])
     bad = cli("network", str(ROOT / "experiments" / "single_hop.yaml"), "--periods", "0.01,fast", cwd=tmp_path)
     assert bad.returncode == 2 and "--periods '0.01,fast': expected comma-separated sampling times" in bad.stderr
+
+
+def test_a_packet_whose_airtimes_end_at_an_instant_is_used_at_it():
+    """One loop over one max-weight hop: each packet's delay is a whole number of slots (one
+    data frame, 1.344 ms). At T = 2 slots the sensor sample arrives mid-period and the
+    control, queued behind it, exactly at the next instant — the sum of float airtimes an ulp
+    either side of it, counted at it: every sample is used at the first sampling instant at
+    or after its arrival, in integer ns (in float seconds 362 of 399 controls were used a
+    period late)."""
+    from network.clock import to_ns
+    from network.phy80211 import Timing
+
+    from .test_loop import samples_used
+
+    slot = to_ns(Timing(260).data)
+    assert slot == 1_344_000
+    T, n = 2 * slot, 400
+    net = ("{kind: packet, mac: maxweight, capacity: 2.0e6, packet_size: 260, tx_range: 250, cs_range: 250, "
+           "topology: {nodes: {n1: [0, 0], n2: [50, 0]}}}")
+    ages, used, records = samples_used(net, T / 1e9, n, level="packets", nodes=(", node: n1", ", node: n2"))
+    delivered = {(r["flow"], r["seq"]): to_ns(r["t"]) for topic, r in records
+                 if topic == "/network/packets" and r["event"] == "deliver"}
+    sent = {(r["flow"], r["seq"]): to_ns(r["t"]) for topic, r in records if topic == "/network/packets" and r["event"] == "enqueue"}
+    assert {d - sent[key] for key, d in delivered.items() if key[0] == "joint/sensor"} == {slot}
+    assert {d - sent[key] for key, d in delivered.items() if key[0] == "joint/control"} == {2 * slot}
+    # the first instant at or after each arrival: the next one, for both
+    first_use = {key: -(-d // T) * T for key, d in delivered.items()}
+    assert all(first_use[key] == sent[key] + T for key in delivered)
+    assert len(ages) == len(used) == n
+    assert ages == [-1] + [T] * (n - 1)  # the plant: N of N controls one period old
+    assert used == [-1] + list(range(n - 1))  # the controller: sample j at instant j + 1

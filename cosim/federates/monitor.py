@@ -67,14 +67,14 @@ class NetworkMonitor:
     def __init__(self, network, window: float, write: Callable[[float, dict], None] | None = None) -> None:
         self.network = network
         self.window = window
-        self._window = to_ns(window)  # [ns]: the k-th row at exactly k windows
+        self._window = to_ns(window) if window < float("inf") else None  # [ns]: the k-th row at exactly k windows
         self.windows = NetworkWindows([f.name for f in network.flows])
         self.write = write
         self._k = 1
         self._last = -1.0
 
-    def next_event_time(self) -> Time:
-        return (self._k * self._window, 0)
+    def next_event_time(self) -> Time | None:
+        return (self._k * self._window, 0) if self._window is not None else None
 
     def time_advance_grant(self, time: Time) -> None:
         self.snapshot(time[0] / 1e9)

@@ -6,8 +6,8 @@ packet network's kernel (:mod:`network.events`) keeps float seconds inside, as i
 airtimes that are no whole number of nanoseconds; every kernel time that crosses into logical
 time goes through :func:`to_ns`, and the kernel runs "up to logical time n" as up to
 :func:`latest`\\ (n). Rounding to the nearest nanosecond (ns-3's resolution) and not down: a
-sum of airtimes meant to end at an instant lands an ulp (< 1e-15 s) either side of it, and
-counts as at the instant.
+sum of airtimes meant to end at an instant lands a few ulps either side of it (far below
+0.5 ns), and counts as at the instant.
 """
 
 from __future__ import annotations

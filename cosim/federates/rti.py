@@ -10,8 +10,8 @@ current grant, so no federate ever runs ahead of, or receives a message in, its 
 Logical time is a pair ``(t, phase)`` ordered lexicographically, t in integer nanoseconds:
 an arrival t_k + d and the sampling instant t_k + T with d = T are then the same time, where
 float seconds put the arrival an ulp either side of the instant and a sample on time was
-used one period late (float seconds only at the edges, :mod:`network.clock`). The phase orders the
-zero-delay cascade of one sampling instant — the plant senses, the controller computes,
+used one period late (float seconds only at the edges, :mod:`network.clock`). The phase
+orders the zero-delay cascade of one sampling instant — the plant senses, the controller computes,
 the plant actuates — the way superdense time does in other co-simulation engines, so an
 ``ideal`` network needs no special case. Ties at equal logical time go to the federate
 that joined first: deterministic.

@@ -32,22 +32,21 @@ class ContinuousLoop:
 
 def continuous_loop(experiment, i: int) -> ContinuousLoop:
     """Loop ``i``'s plant and controller models (linearizing a third-party plant)."""
-    from cosim.fmu.models import BUILTIN_MODELS, builtin_lti, linear_model, resolve
+    from cosim.fmu.models import linear_model, resolve_loop
 
     loop = experiment.loops[i]
     where = f"loops.{i}"
     models, start = {}, None
-    for role in ("plant", "controller"):
-        spec = getattr(loop, role)
-        if spec.fmu in BUILTIN_MODELS:
-            models[role] = builtin_lti(spec, f"{where}.{role}")
+    for role, ep in zip(("plant", "controller"), resolve_loop(loop, where)):
+        if not ep.third_party:
+            models[role] = ep.lti
             if role == "plant":
                 start = models[role].x0
             continue
         if role == "controller":
             raise ConfigError(f"{where}.controller.fmu: the continuous loop needs a built-in controller model")
         try:
-            lin = linear_model(resolve(spec, f"{where}.{role}", role))
+            lin = linear_model(ep)
         except CosimError:
             raise
         except Exception as e:

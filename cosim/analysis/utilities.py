@@ -10,7 +10,7 @@ import numpy as np
 
 from cosim.control.sampled_loop import LoopError
 from cosim.control.utility import LoopUtility, TableUtility
-from cosim.errors import ConfigError, CosimError, SimulationError
+from cosim.errors import ConfigError, FMUError, SimulationError
 
 
 def loop_utility(experiment, i: int, **options: Any):
@@ -23,26 +23,22 @@ def loop_utility(experiment, i: int, **options: Any):
     only the loop's first input and output are used, as in ``cosim/federates/loop.py``. ``options``
     go to :class:`LoopUtility`.
     """
-    from cosim.fmu.models import BUILTIN_MODELS, builtin_lti, check_sampling, linear_model, resolve
+    from cosim.fmu.models import lti_of, resolve_loop
 
     loop = experiment.loops[i]
     where = f"loops.{i}"
     options.setdefault("packet_bits", 8 * experiment.network.packet_size)
     if loop.utility is not None:
         return TableUtility(loop.utility.periods, loop.utility.values, packet_bits=options["packet_bits"], name=loop.name)
+    try:
+        eps = resolve_loop(loop, where)
+    except FMUError as e:  # a third-party file that cannot be read
+        raise ConfigError(f"{e} (the utility function needs an LTI model of this third-party FMU)") from None
     lti = {}
-    for role in ("plant", "controller"):
-        spec = getattr(loop, role)
-        if spec.fmu in BUILTIN_MODELS:
-            lti[role] = builtin_lti(spec, f"{where}.{role}")
-            continue
+    for role, ep in zip(("plant", "controller"), eps):
+        spec = ep.spec
         try:
-            ep = resolve(spec, f"{where}.{role}", role)
-        except CosimError as e:
-            raise ConfigError(f"{e} (the utility function needs an LTI model of this third-party FMU)") from None
-        check_sampling(ep, loop.sampling.policy, f"{where}.sampling", loop.sampling.phase)
-        try:
-            lti[role] = linear_model(ep).lti
+            lti[role] = lti_of(ep)
         except (ConfigError, SimulationError):  # SimulationError: an isolated FMU's process died
             raise
         except Exception as e:

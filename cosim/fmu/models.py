@@ -229,9 +229,50 @@ def with_linear_model(ep: ResolvedEndpoint, why: str) -> ResolvedEndpoint:
     return dataclasses.replace(ep, lti=lin.lti, states=lin.states)
 
 
+def resolve_loop(loop, where: str) -> tuple[ResolvedEndpoint, ResolvedEndpoint]:
+    """One loop's plant, then its controller (``where``: the loop's field path, ``loops.0``),
+    resolved and checked once — the file, its variables, its step-size capabilities against
+    the loop's sampling — and cached while the loop's spec and its FMU files are unchanged.
+    The run (:func:`open_endpoint`), the continuous loop and the utility function all start
+    from these; :func:`lti_of` gives each one's linear model."""
+    key = (where, loop.model_dump_json(), _stamps(loop))
+    hit = _LOOPS.get(key)
+    if hit is None:
+        eps = []
+        for role in ("plant", "controller"):
+            ep = resolve(getattr(loop, role), f"{where}.{role}", role)
+            check_sampling(ep, loop.sampling.policy, f"{where}.sampling", loop.sampling.phase)
+            eps.append(ep)
+        hit = _LOOPS[key] = (eps[0], eps[1])
+    return hit
+
+
+def lti_of(ep: ResolvedEndpoint) -> LTI:
+    """The endpoint's linear model: a built-in's matrices, a third-party FMU's linearization
+    (cached by :func:`linear_model`)."""
+    return ep.lti if ep.lti is not None else linear_model(ep).lti
+
+
+def _stamps(loop) -> tuple:
+    """(size, mtime) of the loop's third-party FMU files: a file replaced is resolved again."""
+    stamps = []
+    for role in ("plant", "controller"):
+        fmu = getattr(loop, role).fmu
+        try:
+            st = Path(fmu).expanduser().stat() if fmu not in BUILTIN_MODELS else None
+        except OSError:
+            st = None
+        stamps.append(None if st is None else (st.st_size, st.st_mtime_ns))
+    return tuple(stamps)
+
+
+_LOOPS: dict[tuple, tuple[ResolvedEndpoint, ResolvedEndpoint]] = {}
+
+
 def open_endpoint(loop, role: str, where: str):
-    """Resolve, check and load one end of a loop: (FMUModel, ResolvedEndpoint) — an
-    :class:`cosim.fmu.isolated.IsolatedFMU` (same interface) when the endpoint says ``isolate``.
+    """Load one end of a loop (resolved by :func:`resolve_loop`): (FMUModel, ResolvedEndpoint)
+    — an :class:`cosim.fmu.isolated.IsolatedFMU` (same interface) when the endpoint says
+    ``isolate``. ``where`` is the endpoint's field path (``loops.0.plant``).
 
     The model's outputs are (output, states...) with wave variables on, (output) otherwise;
     its inputs (input[, disturbance]). What :func:`cosim.run.load_models` does per endpoint.
@@ -239,8 +280,8 @@ def open_endpoint(loop, role: str, where: str):
     from cosim.fmu.instance import FMUModel
 
     spec = getattr(loop, role)
-    ep = resolve(spec, where, role)
-    check_sampling(ep, loop.sampling.policy, f"{where.rsplit('.', 1)[0]}.sampling", loop.sampling.phase)
+    plant, controller = resolve_loop(loop, where.rsplit(".", 1)[0])
+    ep = plant if role == "plant" else controller
     inputs = [ep.input] + ([ep.disturbance_input] if ep.disturbance_input else [])
     outputs = [ep.output]
     if loop.wave.enabled:

@@ -173,7 +173,7 @@ class TraceWriter:
         return self._writer.register_channel(topic=topic, message_encoding="json", schema_id=self._schemas[title])
 
     def write(self, channel: int, t: float, data: bytes) -> None:
-        ns = int(t * 1e9)
+        ns = round(t * 1e9)  # network.clock's rule: an instant's float gives back its own nanosecond
         self._writer.add_message(channel, ns, data, ns)
         self.count += 1
 

@@ -16,7 +16,7 @@ from cosim.scenario.loading import parse_experiment
 def test_loop_messages_are_logged_at_their_instant(tmp_path):
     text = textwrap.dedent("""\
         name: trace_time
-        duration: 1
+        duration: 8
         network: {kind: ideal}
         trace: {level: signals}
         loops:
@@ -29,5 +29,5 @@ def test_loop_messages_are_logged_at_their_instant(tmp_path):
     run_experiment(exp, tmp_path / "run", progress=False, plots=False)
     with open(tmp_path / "run" / "trace.mcap", "rb") as f:
         times = [m.log_time for _, _, m in make_reader(f).iter_messages(topics=["/loops/joint"])]
-    assert len(times) == 271
+    assert len(times) == 2163
     assert [t % 3_700_000 for t in times] == [0] * len(times)

@@ -463,6 +463,34 @@ class FMUModel:
         y[0] = y_now  # the buffer as the FMU's restored state gives it
         return averages[0], averages[1] - averages[0]
 
+    # ------------------------------------------------------------------ the model's equations (linearization)
+
+    @property
+    def fmu(self):
+        """The fmpy instance beneath (``FMU2Slave``/``FMU3Slave``, ``FMU2Model``/``FMU3Model``):
+        the FMI calls one to one, for what the loop's interface does not cover."""
+        return self._slave
+
+    @property
+    def scalar_signals(self) -> bool:
+        """Every input and output is a variable of its own (no FMI 3 array elements)."""
+        return self._in_pos is None and self._out_pos is None
+
+    def put_inputs(self, values) -> None:
+        """Model exchange: write input values in the FMU's units (no scaling) in its current
+        mode, without events — to evaluate its equations at a point, not to step it."""
+        self._u_raw[:len(values)] = list(values)
+        self._push_inputs()
+
+    def raw_outputs(self) -> list[float]:
+        """Model exchange: the outputs as the FMU computes them now, in its units."""
+        self._pull_outputs()
+        return list(self._y_raw)
+
+    def last_log(self) -> str:
+        """`` (the FMU's last log message)`` for an error message, or ``""``."""
+        return self._last_log()
+
     def save_state(self):
         """The FMU's whole state (fmi2GetFMUstate / fmi3GetFMUState), for :meth:`restore_state`."""
         s = self._slave

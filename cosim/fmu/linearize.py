@@ -113,7 +113,7 @@ def _finite_differences(path, input, output, disturbance, start_values, where, a
     model = FMUModel(path, inputs, [output], start_values, label=f"{Path(path).stem}-linearize", where=where, kind="ME")
     name = Path(path).name
     try:
-        fmu, md, n = model._slave, model.model_description, model.n_states
+        fmu, md, n = model.fmu, model.model_description, model.n_states
         fmi2 = md.fmiVersion.startswith("2")
         names = _state_names(md, n)
         get_dx = fmu.getDerivatives if fmi2 else fmu.getContinuousStateDerivatives
@@ -128,13 +128,11 @@ def _finite_differences(path, input, output, disturbance, start_values, where, a
             if n:
                 xbuf[:n] = list(x)
                 fmu.setContinuousStates(xbuf, n)
-            model._u_raw[:len(u)] = list(u)
-            model._push_inputs()
+            model.put_inputs(u)
 
         def f(x, u):
             put(x, u)
-            model._pull_outputs()
-            y = np.array(model._y_raw[:1], dtype=float)
+            y = np.array(model.raw_outputs()[:1], dtype=float)
             put(x, u)
             if n:
                 get_dx(dxbuf, n)
@@ -153,7 +151,7 @@ def _finite_differences(path, input, output, disturbance, start_values, where, a
     except FMUError:
         raise
     except Exception as e:  # an FMI call failed: name the FMU and the call
-        raise FMUError(f"{where}.linearization: {name}: {_first_line(e)}{model._last_log()}") from None
+        raise FMUError(f"{where}.linearization: {name}: {_first_line(e)}{model.last_log()}") from None
     finally:
         model.close()
     A, C = jac_x[:n], jac_x[n:]
@@ -213,12 +211,12 @@ def _provides_dd(md, model, path) -> bool:
     if not declared:
         return False
     scalar = all(not getattr(d.variable, "dimensions", None) for d in md.derivatives)
-    return scalar and model._in_pos is None and model._out_pos is None and all(d.variable.derivative is not None for d in md.derivatives)
+    return scalar and model.scalar_signals and all(d.variable.derivative is not None for d in md.derivatives)
 
 
 def _directional(model, md, n, x0, u0, put):
     """The Jacobian from fmi2/fmi3GetDirectionalDerivative, one known at a time."""
-    fmu = model._slave
+    fmu = model.fmu
     states = [d.variable.derivative.valueReference for d in md.derivatives][:n]
     derivatives = [d.variable.valueReference for d in md.derivatives][:n]
     inputs = [v.valueReference for v in model.in_vars]
@@ -282,7 +280,7 @@ def _identify(path, input, output, disturbance, start_values, states, amplitude,
         except FMUError:
             raise
         except Exception as e:
-            raise FMUError(f"{where}: identification of {Path(path).name} failed: {_first_line(e)}{model._last_log()}") from None
+            raise FMUError(f"{where}: identification of {Path(path).name} failed: {_first_line(e)}{model.last_log()}") from None
         finally:
             model.close()
 

@@ -108,7 +108,7 @@ def decoded_messages(path) -> dict[str, int]:
         validators = {i: jsonschema.Draft202012Validator(json.loads(s.data)) for i, s in summary.schemas.items()}
         for schema, channel, message, decoded in reader.iter_decoded_messages(log_time_order=False):
             validators[schema.id].validate(decoded)
-            assert message.log_time == int(decoded["t"] * 1e9)
+            assert message.log_time == round(decoded["t"] * 1e9)
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
     return counts
 

@@ -100,7 +100,7 @@ def test_trace_is_readable_json_with_schema_and_metadata(tmp_path):
             data = json.loads(message.data)
             if channel.topic in ("/loops/joint", "/network/packets"):  # not the end-of-run /network/stats, /run/status
                 (samples if channel.topic == "/loops/joint" else events).append(data)
-            assert message.log_time == int(data["t"] * 1e9)
+            assert message.log_time == round(data["t"] * 1e9)  # to the nearest ns, as the run's clock
     required = schemas["cosim.LoopSample"]["required"]
     assert all(set(required) <= set(s) for s in samples)
     assert len(samples) == report["loops"][0]["samples"]

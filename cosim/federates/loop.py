@@ -265,6 +265,40 @@ class _ProbePort:
         return model.probe_response(t, T, w, self.substeps)
 
 
+class _ObserverPort:
+    """The IPESH response of a plant whose state is unknown and cannot be saved (a
+    co-simulation FMU identified as a black box): ȳ = C_d x̂(k) + D_d u + D_dw w + c, with
+    x̂(k) from a steady-state Kalman filter on the identified model
+    (:class:`cosim.control.observer.Observer`).
+
+    What the filter needs it reads from the model the node passes: y(k) in ``y[0]`` (the
+    output at the end of the last step) and the input and disturbance held over that step,
+    still in ``u`` — what the FMU was actually driven with. So :meth:`response` must be
+    called once per instant, before the new input is set; the node needs no other call.
+    """
+
+    def __init__(self, lti) -> None:
+        from cosim.control.observer import Observer
+
+        self.ipesh = _Port(lti)
+        self.observer = Observer(lti)
+        self._T: float | None = None  # the step just taken; None before the first
+
+    def response(self, model, t: float, T: float, w: float | None) -> tuple[float, float]:
+        y, u = model.y[0], model.u
+        if self._T is None:
+            x = self.observer.first(y, u[0], T)
+        else:
+            x = self.observer.update(y, u[0], u[1] if w is not None else 0.0, self._T)
+        self._T = T
+        cd, d, ddw, a = self.ipesh.at(T)
+        if w is not None:
+            a += ddw * w
+        for i in range(len(cd)):
+            a += cd[i] * x[i]
+        return a, d
+
+
 class WavePlantNode(PlantNode):
     """Plant end with the wave-variable ("b") block of paper Fig. 3.
 

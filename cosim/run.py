@@ -29,7 +29,7 @@ from cosim.errors import CosimError, SimulationError
 from cosim.scenario.experiment import PACKET_LEVEL, Experiment
 from cosim.fmu.instance import FMUModel
 from cosim.adaptation.cross_layer import AdaptiveSampling, CrossLayerFederate, LoopState
-from cosim.federates.loop import ControllerNode, LoopRecord, PlantNode, WaveControllerNode, WavePlantNode, _Port, _ProbePort
+from cosim.federates.loop import ControllerNode, LoopRecord, PlantNode, WaveControllerNode, WavePlantNode, _ObserverPort, _Port, _ProbePort
 from cosim.fmu.models import ResolvedEndpoint, open_endpoint
 from cosim.federates.monitor import WINDOWS_SCHEMA, WINDOWS_TOPIC, NetworkMonitor, window_length
 from cosim.federates.network_federate import ChannelFederate, NetworkFederate, PacketFederate
@@ -98,6 +98,7 @@ def linear_models(experiment: Experiment, pairs) -> dict | None:
         lin = linear_model(ep)  # cached: the one the run used
         lti = lin.lti
         out[loop.name] = {"plant": {"fmu": ep.path.name, "method": lin.method, "states": list(lin.states),
+                                    "response": ep.response if loop.wave.enabled else None,
                                     "operating_point": lin.operating_point, "A": lti.A.tolist(), "B": lti.B.tolist(),
                                     "C": lti.C.tolist(), "D": lti.D.tolist(), "Bw": lti.Bw.tolist()}}
     return out or None
@@ -172,12 +173,18 @@ def build(experiment: Experiment, pairs: list[tuple[FMUModel, FMUModel]], trace:
         plant_args = (f"{loop.name}.plant", rti, network_handle, plant_model, clock, reference, noise, sensor, record, write, LOOP_FORMAT)
         controller_args = (f"{loop.name}.controller", rti, network_handle, controller_model, clock, reference, control)
         if loop.wave.enabled:
-            plant_port, controller_port = _ProbePort() if plant_ep.probe else _Port(plant_ep.lti), _Port(controller_ep.lti)
+            if plant_ep.response == "probe":
+                plant_port = _ProbePort()
+            elif plant_ep.response == "observer":
+                plant_port = _ObserverPort(plant_ep.lti)
+            else:
+                plant_port = _Port(plant_ep.lti)
+            controller_port = _Port(controller_ep.lti)
             b = loop.wave.b
             if b == "auto":
                 b = controller_port.at(loop.sampling.period)[1]
             plant = WavePlantNode(*plant_args, side=PlantSide(b, loop.wave.fill), port=plant_port,
-                                  n_states=0 if plant_ep.probe else plant_ep.lti.A.shape[0])
+                                  n_states=plant_ep.lti.A.shape[0] if plant_ep.response == "state" else 0)
             controller = WaveControllerNode(*controller_args, side=ControllerSide(b, loop.wave.fill), port=controller_port,
                                             n_states=controller_ep.lti.A.shape[0])
         else:

@@ -49,12 +49,18 @@ class ResolvedEndpoint:
     spec: Endpoint | None = None
     where: str = ""
     role: str = "plant"
-    probe: bool = False  # wave variables measure the IPESH response on the FMU (its state unknown)
+    # how the wave variables get the IPESH response C_d x(k): from the named states ("state"),
+    # measured on the FMU from a saved state ("probe"), or from an observer's estimate ("observer")
+    response: str = "state"
     output_timing: str = "before_step"  # a controller's u_k: read before its step, or its step average after
 
     @property
     def step_average(self) -> bool:
         return self.output_timing == "step_average"
+
+    @property
+    def probe(self) -> bool:
+        return self.response == "probe"
 
     @property
     def third_party(self) -> bool:
@@ -213,19 +219,13 @@ def with_linear_model(ep: ResolvedEndpoint, why: str) -> ResolvedEndpoint:
         raise ConfigError(f"{ep.where}.fmu: {ep.path.name} has no continuous states (its output follows its input "
                           f"directly): a sampled loop needs a plant with dynamics")
     if not lin.states:
-        # a black box: the response is measured on the FMU itself, from a saved FMU state
+        # a black box: the response measured on the FMU from a saved state, in sub-steps of
+        # T/8; where it cannot save its state or vary its step, estimated by an observer
         from cosim.fmu.description import read_fmu
 
         cs = read_fmu(ep.path, f"{ep.where}.fmu").coSimulation
-        if cs is None or not cs.canGetAndSetFMUstate:
-            raise ConfigError(f"{what}: {ep.path.name} is co-simulation only, its states are unknown (identified as a "
-                              f"black box) and it cannot save its state (canGetAndSetFMUstate=false) to measure the "
-                              f"response; name them in {ep.where}.states, or set wave.enabled: false")
-        if not cs.canHandleVariableCommunicationStepSize:
-            raise ConfigError(f"{what}: {ep.path.name} is a black box (its states are unknown) whose response is measured "
-                              f"in sub-steps of T/8, but it declares canHandleVariableCommunicationStepSize=false; name "
-                              f"its states in {ep.where}.states, or set wave.enabled: false")
-        return dataclasses.replace(ep, lti=lin.lti, probe=True)
+        can_probe = cs is not None and cs.canGetAndSetFMUstate and cs.canHandleVariableCommunicationStepSize
+        return dataclasses.replace(ep, lti=lin.lti, response="probe" if can_probe else "observer")
     return dataclasses.replace(ep, lti=lin.lti, states=lin.states)
 
 

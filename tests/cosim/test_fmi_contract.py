@@ -90,6 +90,8 @@ def test_an_fmu_asking_to_terminate_stops_the_run(tmp_path, fmi):
 
 
 def test_a_fixed_step_black_box_is_not_probed_in_sub_steps(lti_file, tmp_path):
+    """It cannot take the probe's sub-steps of T/8: an observer on its identified model
+    estimates the state instead, and the exactly identified integrator gives the built-in loop."""
     fixed = tmp_path / "fixed_step.fmu"
     with zipfile.ZipFile(lti_file) as zin, zipfile.ZipFile(fixed, "w") as zout:
         for item in zin.infolist():
@@ -99,9 +101,12 @@ def test_a_fixed_step_black_box_is_not_probed_in_sub_steps(lti_file, tmp_path):
                                     b'canHandleVariableCommunicationStepSize="false"')
             zout.writestr(item, data)
     loop = parse_experiment(experiment_text(third_party(fixed), wave=True))[0].loops[0]
-    with pytest.raises(ConfigError, match=r"loops\.0\.plant\.fmu: .*sub-steps of T/8.*"
-                                          r"canHandleVariableCommunicationStepSize=false; name its states"):
-        open_endpoint(loop, "plant", "loops.0.plant")
+    model, ep = open_endpoint(loop, "plant", "loops.0.plant")
+    model.close()
+    assert ep.response == "observer" and not model.rollback
+    y = loop_output(experiment_text(third_party(fixed), wave=True))
+    y_builtin = loop_output(experiment_text("{fmu: robot_joint}", wave=True))
+    np.testing.assert_allclose(y, y_builtin, rtol=0, atol=1e-6)
 
 
 @pytest.mark.parametrize("phase", ["instantiation", "linearization", "probe", "doStep"])

@@ -93,3 +93,63 @@ def test_adaptive_steps_keep_the_estimate_on_the_true_state():
         x = xs[1]
         err.append(np.max(np.abs(obs.update(ys[0], u[0], w[0], T) - x)))
     assert max(err[6:]) < 1e-6
+
+
+# ---------------------------------------------------------------- a pythonfmu black box (no state saving)
+
+
+@pytest.fixture(scope="module")
+def boxes(tmp_path_factory):
+    pytest.importorskip("pythonfmu")
+    from tests.cosim import test_third_party as tp
+
+    tmp = tmp_path_factory.mktemp("observer")
+    # names of their own: pythonfmu runs the first-loaded code of a name
+    return {"pendulum": tp._export(tmp, tp.PENDULUM.replace("TpPendulum", "ObsPendulum"), "obs_pendulum"),
+            "motor": tp._export(tmp, tp.DC_MOTOR.replace("TpDcMotor", "ObsDcMotor"), "obs_dc_motor")}
+
+
+PLANTS = {  # (input, output, states, gains, amplitude)
+    "pendulum": ("tau", "theta", "[theta, omega]", dict(kp=5.0, ki=20.0), 0.3),
+    "motor": ("V", "speed", "[speed, current]", dict(kp=100.0, ki=200.0), 1.0),
+}
+
+
+def _run(boxes, name, states: bool, policy="fixed", T=0.01, mac="dcf"):
+    from tests.cosim.test_third_party import experiment_yaml, run_loop
+
+    inp, out, names, gains, amplitude = PLANTS[name]
+    plant = f"fmu: {boxes[name]}, input: {inp}, output: {out}" + (f", states: {names}" if states else "")
+    rec, _ = run_loop(experiment_yaml(plant, **gains, period_ref=10, amplitude=amplitude, mac=mac, policy=policy,
+                                      T=T, wave=True, duration=20))
+    return rec
+
+
+def test_a_black_box_without_state_saving_gets_wave_variables_through_the_observer(boxes):
+    from cosim.fmu.models import open_endpoint
+    from cosim.scenario.loading import parse_experiment
+    from tests.cosim.test_third_party import experiment_yaml
+
+    inp, out, _, gains, amplitude = PLANTS["pendulum"]
+    text = experiment_yaml(f"fmu: {boxes['pendulum']}, input: {inp}, output: {out}", **gains, period_ref=10,
+                           amplitude=amplitude, wave=True)
+    model, ep = open_endpoint(parse_experiment(text)[0].loops[0], "plant", "loops.0.plant")
+    model.close()
+    assert ep.response == "observer" and ep.states == () and not model.rollback
+
+
+@pytest.mark.parametrize("name", ["pendulum", "motor"])
+def test_the_observer_tracks_as_well_as_the_known_state(boxes, name):
+    box, known = _run(boxes, name, states=False), _run(boxes, name, states=True)
+    print(f"{name} wave dcf fixed: observer {box.tracking_error:.5g}, known state {known.tracking_error:.5g}")
+    assert np.isfinite(box.tracking_error)
+    assert box.tracking_error == pytest.approx(known.tracking_error, rel=0.10)
+
+
+def test_the_observer_tracks_as_well_as_the_known_state_under_adaptive_sampling(boxes):
+    box = _run(boxes, "pendulum", states=False, policy="adaptive", T=0.02, mac="maxweight")
+    known = _run(boxes, "pendulum", states=True, policy="adaptive", T=0.02, mac="maxweight")
+    print(f"pendulum wave maxweight adaptive: observer {box.tracking_error:.5g}, known state {known.tracking_error:.5g}, "
+          f"T {min(box.T):.4g}..{max(box.T):.4g}")
+    assert len(set(box.T)) > 1  # T did move: the gain was taken at several T
+    assert box.tracking_error == pytest.approx(known.tracking_error, rel=0.10)

@@ -366,13 +366,20 @@ def test_fixed_step_fmu_refuses_adaptive_sampling(fmus):
 
 
 def test_wave_variables_say_why_they_cannot_be_used(fmus):
-    # black box: co-simulation, states not named
+    from cosim.fmu.models import with_linear_model
+
+    # a black box (co-simulation, states not named, no state saving): an observer estimates its state
     text = experiment_yaml(f"fmu: {fmus['pendulum']}, input: tau, output: theta", kp=5, ki=10, period_ref=10,
                            amplitude=0.2, wave=True)
     loop = parse_experiment(text)[0].loops[0]
-    with pytest.raises(ConfigError, match=r"loops\.0\.plant\.fmu: wave variables need .* states are unknown.*"
-                                          r"name them in loops\.0\.plant\.states"):
-        open_endpoint(loop, "plant", "loops.0.plant")
+    model, ep = open_endpoint(loop, "plant", "loops.0.plant")
+    model.close()
+    assert ep.response == "observer"
+    # a third-party controller: read at its step's end, not the step average IPESH needs
+    ep = resolve(loop.plant, "loops.0.controller", "controller")
+    with pytest.raises(ConfigError, match=r"loops\.0\.controller\.fmu: wave variables need .* third-party controller "
+                                          r"FMU gives its output at the step's end.*wave\.enabled: false"):
+        with_linear_model(ep, "wave variables")
 
 
 # ---------------------------------------------------------------- linearization

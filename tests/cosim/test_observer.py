@@ -8,6 +8,8 @@ named (the known-state path).
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import scipy.signal
@@ -153,3 +155,37 @@ def test_the_observer_tracks_as_well_as_the_known_state_under_adaptive_sampling(
           f"T {min(box.T):.4g}..{max(box.T):.4g}")
     assert len(set(box.T)) > 1  # T did move: the gain was taken at several T
     assert box.tracking_error == pytest.approx(known.tracking_error, rel=0.10)
+
+
+# ---------------------------------------------------------------- a 20-sim black box
+
+SHARED = Path(__file__).resolve().parents[2] / ".." / "shared" / "fmus"
+BODY = SHARED / "more" / "20sim_unknown_cs_Body_Block.fmu"
+
+
+@pytest.mark.skipif(not BODY.is_file(), reason="../shared/fmus/more/20sim_unknown_cs_Body_Block.fmu is not here")
+def test_a_20sim_black_box_runs_with_wave_variables():
+    """The 20-sim line follower (states not declared, no state saving): its wheel angle
+    runs in the wave loop through the observer; its encoder, a count of whole steps, does
+    not move at the default amplitude and is refused in one line naming the field."""
+    from cosim.fmu.models import open_endpoint
+    from cosim.scenario.loading import parse_experiment
+    from tests.cosim.test_third_party import experiment_yaml, run_loop
+
+    def text(output, wave=True):  # the FMU stops at 5 s
+        return experiment_yaml(f"fmu: {BODY}, input: servo_left_input, output: {output}", kp=5, ki=2, period_ref=4,
+                               amplitude=1.0, wave=wave, duration=4.5)
+
+    model, ep = open_endpoint(parse_experiment(text("wheel_left_rotation"))[0].loops[0], "plant", "loops.0.plant")
+    model.close()
+    assert ep.response == "observer"
+    rec, _ = run_loop(text("wheel_left_rotation"))
+    plain, _ = run_loop(text("wheel_left_rotation", wave=False))
+    print(f"20-sim wheel angle: wave (observer) {rec.tracking_error:.4g}, no wave {plain.tracking_error:.4g}")
+    assert rec.tracking_error < 0.2  # without control: 2/π ≈ 0.64
+    from cosim.errors import ConfigError
+
+    with pytest.raises(ConfigError) as e:
+        open_endpoint(parse_experiment(text("encoder_left_output"))[0].loops[0], "plant", "loops.0.plant")
+    message = str(e.value)
+    assert "\n" not in message and "linearization.amplitude" in message and "did not move" in message

@@ -189,3 +189,21 @@ def test_a_20sim_black_box_runs_with_wave_variables():
         open_endpoint(parse_experiment(text("encoder_left_output"))[0].loops[0], "plant", "loops.0.plant")
     message = str(e.value)
     assert "\n" not in message and "linearization.amplitude" in message and "did not move" in message
+
+
+def test_report_json_says_which_response_the_wave_port_used(boxes, tmp_path):
+    import json
+
+    from cosim.run import run_experiment
+    from cosim.scenario.loading import parse_experiment
+    from tests.cosim.test_third_party import experiment_yaml
+
+    inp, out, names, gains, amplitude = PLANTS["pendulum"]
+    seen = {}
+    for states in ("", f", states: {names}"):
+        text = experiment_yaml(f"fmu: {boxes['pendulum']}, input: {inp}, output: {out}{states}", **gains, period_ref=10,
+                               amplitude=amplitude, wave=True, duration=1)
+        run_experiment(parse_experiment(text)[0], tmp_path / str(len(seen)), progress=False, plots=False)
+        report = json.loads((tmp_path / str(len(seen)) / "report.json").read_text())
+        seen[bool(states)] = report["models"]["loop1"]["plant"]["response"]
+    assert seen == {False: "observer", True: "state"}

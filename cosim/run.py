@@ -86,20 +86,30 @@ def load_models(experiment: Experiment, stack: ExitStack) -> list[tuple[tuple[FM
     return pairs
 
 
-def linear_models(experiment: Experiment, pairs) -> dict | None:
-    """The linear model and operating point each third-party plant was run with (wave
-    variables, utility), per loop, for ``report.json``; None when every plant is built in."""
+def linear_models(experiment: Experiment, pairs, notes: dict | None = None) -> dict | None:
+    """Per loop, for ``report.json``: each third-party endpoint's FMU and the interface it ran
+    through, the plant's linear model and operating point when the run used one (wave
+    variables, utility), and ``notes`` (:func:`cosim.fmu.models.fit_sampling`: an interface
+    chosen, a period rounded); None when every endpoint is built in."""
     from cosim.fmu.models import linear_model
 
     out = {}
-    for loop, ((_, ep), _) in zip(experiment.loops, pairs):
-        if not ep.third_party or (ep.lti is None and loop.sampling.policy != "adaptive"):
-            continue
-        lin = linear_model(ep)  # cached: the one the run used
-        lti = lin.lti
-        out[loop.name] = {"plant": {"fmu": ep.path.name, "method": lin.method, "states": list(lin.states),
-                                    "operating_point": lin.operating_point, "A": lti.A.tolist(), "B": lti.B.tolist(),
-                                    "C": lti.C.tolist(), "D": lti.D.tolist(), "Bw": lti.Bw.tolist()}}
+    for loop, ends in zip(experiment.loops, pairs):
+        entry = {}
+        for role, (_, ep) in zip(("plant", "controller"), ends):
+            if not ep.third_party:
+                continue
+            entry[role] = {"fmu": ep.path.name, "interface": ep.interface}
+            if role == "plant" and (ep.lti is not None or loop.sampling.policy == "adaptive"):
+                lin = linear_model(ep)  # cached: the one the run used
+                lti = lin.lti
+                entry[role].update({"method": lin.method, "states": list(lin.states), "operating_point": lin.operating_point,
+                                    "A": lti.A.tolist(), "B": lti.B.tolist(), "C": lti.C.tolist(), "D": lti.D.tolist(),
+                                    "Bw": lti.Bw.tolist()})
+        if (notes or {}).get(loop.name):
+            entry["notes"] = list(notes[loop.name])
+        if entry:
+            out[loop.name] = entry
     return out or None
 
 
@@ -259,6 +269,12 @@ def run_experiment(
         from cosim.output.trace_network import load_recorded_network
 
         recorded = load_recorded_network(network_from, experiment)
+    from cosim.fmu.models import fit_sampling
+
+    experiment, notes = fit_sampling(experiment)  # the loops' instants on their fixed-step FMUs' grids
+    for lines in notes.values():
+        for line in lines:
+            print(f"cosim: warning: {line}", file=sys.stderr)
     with ExitStack() as stack:
         try:
             pairs = load_models(experiment, stack)
@@ -299,7 +315,7 @@ def run_experiment(
             scenario.monitor.snapshot(simulated)
             stats = scenario.network.stats(simulated)
             adaptation = scenario.cross_layer.summary() if scenario.cross_layer is not None else None
-            models = linear_models(experiment, pairs)
+            models = linear_models(experiment, pairs, notes)
             if trace is not None:  # what the report needs beyond the loops' samples (cosim replay)
                 trace.write_json(trace.channel(STATS_TOPIC, STATS_SCHEMA), simulated, stats)
                 done = {"t": simulated, "status": status, "error": error, "simulated": simulated, "adaptation": adaptation}

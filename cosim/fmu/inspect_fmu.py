@@ -120,7 +120,11 @@ def format_text(info: dict) -> str:
         out.append(f"{kind}: " + ", ".join(f"{k}={v}" for k, v in caps.items() if v is not None))
     cs = info["interfaces"].get("co-simulation")
     if cs is not None and not cs["canHandleVariableCommunicationStepSize"]:
-        out.append("  fixed communication step only: use sampling.policy: fixed")
+        if "model exchange" in info["interfaces"]:
+            out.append("  fixed communication step only: adaptive sampling or a phase runs it through model exchange "
+                       "(interface: auto)")
+        else:
+            out.append("  fixed communication step only: use sampling.policy: fixed")
     if cs is None:
         out.append("  model exchange only: cosim integrates it with CVode")
     out.append(f"platforms: {', '.join(info['platforms']) or 'none (source only)'}")

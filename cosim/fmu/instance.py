@@ -59,8 +59,10 @@ class FMUModel:
         kind: str = "auto",
         tolerance: float | None = None,
         rollback: bool = False,
+        step_size: float | None = None,
     ) -> None:
         path = Path(path)
+        self.step_size = step_size  # co-simulation: each step(t, h) made of doSteps of this size (a fixed-step FMU)
         self.rollback = rollback  # states may be restored to before a step (the wave port's probe)
         self.label = label or path.stem
         where = where or self.label
@@ -146,6 +148,8 @@ class FMUModel:
         self._check(self._get(c, self._out_vr, self._out_nvr, self._out_buf, *self._n_values(self._out_nval)), "get outputs", 0.0)
         self._gather_outputs()
         self._raw_step = self._bind_step()
+        if self.step_size:
+            self._raw_step = self._split(self._raw_step, self.step_size)
 
     def _load(self, md, path, where, fmi2_class, fmi3_class, identifier: str) -> None:
         """Load the binary and instantiate (FMI 2 with the experiment set up); FMUError naming
@@ -413,6 +417,19 @@ class FMUModel:
             gather()
 
         return step
+
+    def _split(self, step, h: float):
+        """``step(t, T)`` as T/h doSteps of ``h`` (T a whole multiple of h, to the nanosecond)."""
+        label = self.label
+
+        def split(t: float, T: float) -> None:
+            n = round(T / h)
+            if n < 1 or abs(n * h - T) > 1e-9:
+                raise SimulationError(f"{label}: a step of {T:.9g} s at t={t:.6g} s is not a multiple of the FMU's fixed step {h:g} s")
+            for j in range(n):
+                step(t + j * h, h)
+
+        return split
 
     def _stopped(self, call: str, status: int, t: float, h: float) -> None:
         """doStep did not complete [t, t + h]: the FMU asked to terminate (FMI 3's

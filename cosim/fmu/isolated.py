@@ -54,6 +54,7 @@ class IsolatedFMU:
         rtol: float = 1e-8,
         kind: str = "auto",
         rollback: bool = False,
+        step_size: float | None = None,
     ) -> None:
         from cosim.fmu.description import read_fmu
 
@@ -69,7 +70,8 @@ class IsolatedFMU:
             self._start()
             args = dict(path=str(path.resolve()), inputs=list(inputs), outputs=list(outputs),
                         start_values=start_values or {}, label=self.label, where=where,
-                        input_scale=input_scale, output_scale=output_scale, rtol=rtol, kind=kind, rollback=rollback)
+                        input_scale=input_scale, output_scale=output_scale, rtol=rtol, kind=kind, rollback=rollback,
+                        step_size=step_size)
             self._send_message(args)
             info = self._receive_message("instantiation", None)
             self.fmi_version, self.kind = info["fmi_version"], info["kind"]

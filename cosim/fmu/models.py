@@ -14,6 +14,7 @@ see paper/NOTES.md).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -51,6 +52,9 @@ class ResolvedEndpoint:
     role: str = "plant"
     probe: bool = False  # wave variables measure the IPESH response on the FMU (its state unknown)
     output_timing: str = "before_step"  # a controller's u_k: read before its step, or its step average after
+    interface: str = "CS"  # what runs it: "CS" (co-simulation) or "ME" (model exchange, CVode here)
+    grid: float | None = None  # a fixed-step co-simulation FMU's own step (s): the loop's instants lie on its multiples
+    note: str | None = None  # one line for the user when the interface or the loop's sampling is not as written
 
     @property
     def step_average(self) -> bool:
@@ -147,24 +151,123 @@ def check_variables(path: Path, spec: Endpoint, where: str, disturbance: str | N
         check_start_value(var, value, f"{where}.parameters.{name}", path.name, variables, structural)
 
 
-def check_sampling(ep: ResolvedEndpoint, policy: str, where: str, phase=0.0) -> None:
-    """A co-simulation FMU that cannot vary its communication step gets one step size: refuse
-    adaptive sampling (the step changes every update) and a phase (the first step is T + φ).
-    ``where`` is the loop's ``sampling`` field path."""
-    if not ep.third_party or (policy != "adaptive" and phase in ("aligned", 0, 0.0)):
-        return
+def fmu_step(md) -> float | None:
+    """The co-simulation FMU's own step in s: FMI 3 ``fixedInternalStepSize``, else the
+    DefaultExperiment ``stepSize``; None when it gives neither."""
+    for value in (getattr(md.coSimulation, "fixedInternalStepSize", None),
+                  getattr(md.defaultExperiment, "stepSize", None) if md.defaultExperiment is not None else None):
+        try:
+            h = float(value)
+        except (TypeError, ValueError):
+            continue
+        if math.isfinite(h) and h > 0:
+            return h
+    return None
+
+
+def on_grid(x: float, h: float) -> float:
+    """``x`` rounded to a whole multiple of ``h`` (at least one), in integer nanoseconds."""
+    from network.clock import to_ns
+
+    hn = to_ns(h)
+    return max(1, round(to_ns(x) / hn)) * hn / 1e9
+
+
+def check_sampling(ep: ResolvedEndpoint, sampling, where: str) -> ResolvedEndpoint:
+    """``ep`` with the interface it runs through (``ep.interface``) for the loop's
+    ``sampling`` (``where``: its field path). A co-simulation FMU that cannot vary its
+    communication step gets one step size: adaptive sampling (the step changes every update)
+    and a phase (the first step is T + φ) need model exchange, or its own fixed step with
+    the loop's instants on that grid (``ep.grid``; the period rounded, ``ep.note`` says so).
+    ConfigError, one line naming the field, when neither fits."""
+    import dataclasses
+
     from cosim.fmu.description import read_fmu
 
+    policy, phase = sampling.policy, sampling.phase
+    asked = getattr(ep.spec, "interface", "auto") if ep.spec is not None else "auto"
+    field = f"{ep.where}.interface"
     md = read_fmu(ep.path, f"{ep.where}.fmu")
-    cs = md.coSimulation
-    if cs is None or cs.canHandleVariableCommunicationStepSize:
-        return
+    cs, me, name = md.coSimulation, md.modelExchange, ep.path.name
+    if asked == "me":
+        if me is None:
+            raise ConfigError(f"{field}: {name} has no model exchange interface (co-simulation only); "
+                              f"use interface: cs or auto")
+        return dataclasses.replace(ep, interface="ME")
+    if asked == "cs" and cs is None:
+        raise ConfigError(f"{field}: {name} has no co-simulation interface (model exchange only); use interface: me or auto")
+    if cs is None:
+        return dataclasses.replace(ep, interface="ME")
+    variable = policy == "adaptive" or phase not in ("aligned", 0, 0.0)
+    if cs.canHandleVariableCommunicationStepSize or not ep.third_party:
+        return dataclasses.replace(ep, interface="CS")
+    h = fmu_step(md)
+    off_grid = h is not None and (on_grid(sampling.period, h) != sampling.period
+                                  or (not isinstance(phase, str) and on_grid(phase, h) != phase and phase != 0))
+    if asked == "auto" and me is not None and (variable or off_grid):
+        need = ("sampling.policy adaptive changes the step every update" if policy == "adaptive" else
+                "sampling.phase makes the first step T + φ" if variable else
+                f"sampling.period {sampling.period:g} s is not a multiple of its step {h:g} s")
+        note = (f"{ep.where}: {name} runs through model exchange (interface: auto): its co-simulation cannot vary "
+                f"its step (canHandleVariableCommunicationStepSize=false) and {need}")
+        return dataclasses.replace(ep, interface="ME", note=note)
+    where_bad = field if asked == "cs" else None
+    alt = "interface: me (it offers model exchange) or " if me is not None else ""
     if policy == "adaptive":
-        raise ConfigError(f"{where}.policy: {ep.path.name} declares canHandleVariableCommunicationStepSize=false, but "
-                          f"sampling.policy adaptive changes the step every update; use sampling.policy: fixed "
+        raise ConfigError(f"{where_bad or where + '.policy'}: {name} declares canHandleVariableCommunicationStepSize=false, "
+                          f"but sampling.policy adaptive changes the step every update; use {alt}sampling.policy: fixed "
                           f"(or re-export the FMU with variable step support)")
-    raise ConfigError(f"{where}.phase: {ep.path.name} declares canHandleVariableCommunicationStepSize=false, but a "
-                      f"phase makes the loop's first step T + φ; use sampling.phase: aligned")
+    if h is None:
+        if variable:
+            raise ConfigError(f"{where_bad or where + '.phase'}: {name} declares canHandleVariableCommunicationStepSize=false "
+                              f"and gives no step size of its own, but a phase makes the loop's first step T + φ; use "
+                              f"{alt}sampling.phase: aligned")
+        return dataclasses.replace(ep, interface="CS")
+    if phase == "random":
+        raise ConfigError(f"{where_bad or where + '.phase'}: {name} steps at its own fixed step {h:g} s "
+                          f"(canHandleVariableCommunicationStepSize=false), but a random phase falls off that grid; use "
+                          f"{alt}sampling.phase: aligned or a phase in seconds")
+    note = None
+    if off_grid:
+        what = [f"sampling.period {sampling.period:g} s -> {on_grid(sampling.period, h):g} s"] \
+            if on_grid(sampling.period, h) != sampling.period else []
+        if not isinstance(phase, str) and phase != 0 and on_grid(phase, h) != phase:
+            what.append(f"sampling.phase {phase:g} s -> {_phase_on_grid(phase, sampling.period, h):g} s")
+        note = (f"{ep.where}: {name} steps at its own fixed step {h:g} s (canHandleVariableCommunicationStepSize=false, "
+                f"no model exchange): {', '.join(what)}, a whole multiple of it")
+    return dataclasses.replace(ep, interface="CS", grid=h, note=note)
+
+
+def _phase_on_grid(phase: float, period: float, h: float) -> float:
+    """A phase on the FMU's grid and below the rounded period."""
+    T, p = on_grid(period, h), on_grid(phase, h)
+    return p if p < T else T - on_grid(h, h)
+
+
+def fit_sampling(experiment):
+    """``experiment`` with each loop's sampling on the grid of its fixed-step FMUs
+    (:func:`check_sampling`), and the notes saying what each loop's endpoints run through
+    when that is not what the user would assume: ``{loop name: [line, ...]}``."""
+    notes, loops = {}, []
+    for i, loop in enumerate(experiment.loops):
+        eps = resolve_loop(loop, f"loops.{i}")
+        lines = [ep.note for ep in eps if ep.note]
+        grids = sorted({ep.grid for ep in eps if ep.grid})
+        if grids:
+            h = grids[-1]
+            if any(abs(h / g - round(h / g)) > 1e-9 for g in grids):
+                raise ConfigError(f"loops.{i}.sampling.period: the plant's and the controller's fixed steps "
+                                  f"({grids[0]:g} s, {grids[1]:g} s) have no common grid; use interface: me on one of them")
+            s = loop.sampling
+            changes = {"period": on_grid(s.period, h)}
+            if not isinstance(s.phase, str) and s.phase != 0:
+                changes["phase"] = _phase_on_grid(s.phase, s.period, h)
+            if any(getattr(s, k) != v for k, v in changes.items()):
+                loop = loop.model_copy(update={"sampling": s.model_copy(update=changes)})
+        if lines:
+            notes[loop.name] = lines
+        loops.append(loop)
+    return experiment.model_copy(update={"loops": loops}), notes
 
 
 def linear_model(ep: ResolvedEndpoint):
@@ -241,8 +344,7 @@ def resolve_loop(loop, where: str) -> tuple[ResolvedEndpoint, ResolvedEndpoint]:
         eps = []
         for role in ("plant", "controller"):
             ep = resolve(getattr(loop, role), f"{where}.{role}", role)
-            check_sampling(ep, loop.sampling.policy, f"{where}.sampling", loop.sampling.phase)
-            eps.append(ep)
+            eps.append(check_sampling(ep, loop.sampling, f"{where}.sampling"))
         hit = _LOOPS[key] = (eps[0], eps[1])
     return hit
 
@@ -290,7 +392,8 @@ def open_endpoint(loop, role: str, where: str):
     if getattr(spec, "isolate", False):  # in a process of its own: a crash there is a failed run here
         from cosim.fmu.isolated import IsolatedFMU as FMUModel  # noqa: F811
     model = FMUModel(ep.path, inputs, outputs, ep.start_values, label=f"{loop.name}.{role}", where=where,
-                     input_scale=ep.input_scale, output_scale=ep.output_scale, rollback=ep.probe)
+                     input_scale=ep.input_scale, output_scale=ep.output_scale, rollback=ep.probe, kind=ep.interface,
+                     step_size=ep.grid if loop.sampling.phase not in ("aligned", 0, 0.0) else None)
     return model, ep
 
 

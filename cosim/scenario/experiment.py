@@ -119,6 +119,13 @@ class Endpoint(Strict):
     default for a third-party FMU), or ``step_average`` — read after stepping over
     [t_k, t_k + T_k], for an FMU whose output is its step average (the IPESH output; the
     built-in controller's ``y_avg``). A plant's output is always sampled before its step.
+
+    ``interface`` says which of the FMU's interfaces runs it: ``cs`` — co-simulation, the
+    FMU's own solver (refused when the loop needs steps it cannot take), ``me`` — model
+    exchange, integrated here with CVode at any step, ``auto`` — co-simulation when the FMU
+    can take the loop's steps (adaptive sampling, a phase and the wave variables' black-box
+    probe vary them), else model exchange when it has it, else its co-simulation stepped at
+    its own fixed step with the loop's period rounded to a multiple of it.
     """
 
     fmu: str
@@ -134,6 +141,7 @@ class Endpoint(Strict):
     disturbance: Disturbance | None = None
     isolate: bool = False
     output_timing: Literal["auto", "before_step", "step_average"] = "auto"
+    interface: Literal["auto", "cs", "me"] = "auto"
 
     @model_validator(mode="after")
     def _scales_nonzero(self) -> "Endpoint":

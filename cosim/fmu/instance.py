@@ -42,7 +42,9 @@ class FMUModel:
     ``u`` and ``y`` are the preallocated ctypes arrays of the inputs and outputs, in the
     order given: write ``u[i]``, call :meth:`step`, read ``y[i]``. A name ``v[i]`` (``v[i,j]``)
     that is not a variable of its own selects one element of the FMI 3 array variable ``v``
-    (1-based, row-major); the array's other elements keep their values.
+    (1-based, row-major); the array's other elements keep their values. ``kind`` picks the
+    interface (``CS``, ``ME``, ``auto``: co-simulation when there is one); ``step_size`` makes
+    each co-simulation ``step(t, h)`` a run of doSteps of that size (a fixed-step FMU).
     """
 
     def __init__(

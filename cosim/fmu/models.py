@@ -319,14 +319,15 @@ def with_linear_model(ep: ResolvedEndpoint, why: str) -> ResolvedEndpoint:
         # a black box: the response is measured on the FMU itself, from a saved FMU state
         from cosim.fmu.description import read_fmu
 
-        cs = read_fmu(ep.path, f"{ep.where}.fmu").coSimulation
+        md = read_fmu(ep.path, f"{ep.where}.fmu")
+        cs, me = md.coSimulation, ("" if md.modelExchange is None else f"set {ep.where}.interface: me, ")
         if cs is None or not cs.canGetAndSetFMUstate:
             raise ConfigError(f"{what}: {ep.path.name} is co-simulation only, its states are unknown (identified as a "
                               f"black box) and it cannot save its state (canGetAndSetFMUstate=false) to measure the "
                               f"response; name them in {ep.where}.states, or set wave.enabled: false")
         if not cs.canHandleVariableCommunicationStepSize:
             raise ConfigError(f"{what}: {ep.path.name} is a black box (its states are unknown) whose response is measured "
-                              f"in sub-steps of T/8, but it declares canHandleVariableCommunicationStepSize=false; name "
+                              f"in sub-steps of T/8, but it declares canHandleVariableCommunicationStepSize=false; {me}name "
                               f"its states in {ep.where}.states, or set wave.enabled: false")
         return dataclasses.replace(ep, lti=lin.lti, probe=True)
     return dataclasses.replace(ep, lti=lin.lti, states=lin.states)

@@ -42,7 +42,9 @@ class FMUModel:
     ``u`` and ``y`` are the preallocated ctypes arrays of the inputs and outputs, in the
     order given: write ``u[i]``, call :meth:`step`, read ``y[i]``. A name ``v[i]`` (``v[i,j]``)
     that is not a variable of its own selects one element of the FMI 3 array variable ``v``
-    (1-based, row-major); the array's other elements keep their values.
+    (1-based, row-major); the array's other elements keep their values. ``kind`` picks the
+    interface (``CS``, ``ME``, ``auto``: co-simulation when there is one); ``step_size`` makes
+    each co-simulation ``step(t, h)`` a run of doSteps of that size (a fixed-step FMU).
     """
 
     def __init__(
@@ -59,8 +61,10 @@ class FMUModel:
         kind: str = "auto",
         tolerance: float | None = None,
         rollback: bool = False,
+        step_size: float | None = None,
     ) -> None:
         path = Path(path)
+        self.step_size = step_size  # co-simulation: each step(t, h) made of doSteps of this size (a fixed-step FMU)
         self.rollback = rollback  # states may be restored to before a step (the wave port's probe)
         self.label = label or path.stem
         where = where or self.label
@@ -146,6 +150,8 @@ class FMUModel:
         self._check(self._get(c, self._out_vr, self._out_nvr, self._out_buf, *self._n_values(self._out_nval)), "get outputs", 0.0)
         self._gather_outputs()
         self._raw_step = self._bind_step()
+        if self.step_size:
+            self._raw_step = self._split(self._raw_step, self.step_size)
 
     def _load(self, md, path, where, fmi2_class, fmi3_class, identifier: str) -> None:
         """Load the binary and instantiate (FMI 2 with the experiment set up); FMUError naming
@@ -413,6 +419,19 @@ class FMUModel:
             gather()
 
         return step
+
+    def _split(self, step, h: float):
+        """``step(t, T)`` as T/h doSteps of ``h`` (T a whole multiple of h, to the nanosecond)."""
+        label = self.label
+
+        def split(t: float, T: float) -> None:
+            n = round(T / h)
+            if n < 1 or abs(n * h - T) > 1e-9:
+                raise SimulationError(f"{label}: a step of {T:.9g} s at t={t:.6g} s is not a multiple of the FMU's fixed step {h:g} s")
+            for j in range(n):
+                step(t + j * h, h)
+
+        return split
 
     def _stopped(self, call: str, status: int, t: float, h: float) -> None:
         """doStep did not complete [t, t + h]: the FMU asked to terminate (FMI 3's

@@ -88,18 +88,23 @@ def load_models(experiment: Experiment, stack: ExitStack) -> list[tuple[tuple[FM
 
 def linear_models(experiment: Experiment, pairs) -> dict | None:
     """The linear model and operating point each third-party plant was run with (wave
-    variables, utility), per loop, for ``report.json``; None when every plant is built in."""
+    variables, utility, ``gains: auto``) and each designed controller, per loop, for
+    ``report.json``; None when every model is built in and given."""
     from cosim.fmu.models import linear_model
 
     out = {}
-    for loop, ((_, ep), _) in zip(experiment.loops, pairs):
-        if not ep.third_party or (ep.lti is None and loop.sampling.policy != "adaptive"):
-            continue
-        lin = linear_model(ep)  # cached: the one the run used
-        lti = lin.lti
-        out[loop.name] = {"plant": {"fmu": ep.path.name, "method": lin.method, "states": list(lin.states),
-                                    "operating_point": lin.operating_point, "A": lti.A.tolist(), "B": lti.B.tolist(),
-                                    "C": lti.C.tolist(), "D": lti.D.tolist(), "Bw": lti.Bw.tolist()}}
+    for loop, ((_, ep), (_, controller)) in zip(experiment.loops, pairs):
+        entry = {}
+        if ep.third_party and (ep.lti is not None or loop.sampling.policy == "adaptive" or controller.design is not None):
+            lin = linear_model(ep)  # cached: the one the run used
+            lti = lin.lti
+            entry["plant"] = {"fmu": ep.path.name, "method": lin.method, "states": list(lin.states),
+                              "operating_point": lin.operating_point, "A": lti.A.tolist(), "B": lti.B.tolist(),
+                              "C": lti.C.tolist(), "D": lti.D.tolist(), "Bw": lti.Bw.tolist()}
+        if controller.design is not None:
+            entry["controller"] = {"gains": "auto", **controller.design.as_dict()}
+        if entry:
+            out[loop.name] = entry
     return out or None
 
 

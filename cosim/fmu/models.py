@@ -51,6 +51,8 @@ class ResolvedEndpoint:
     role: str = "plant"
     probe: bool = False  # wave variables measure the IPESH response on the FMU (its state unknown)
     output_timing: str = "before_step"  # a controller's u_k: read before its step, or its step average after
+    sign: float = 1.0  # a plant's input is multiplied by it too: its gain's sign, for a passive PI (gains: auto)
+    design: Any = None  # a controller's cosim.control.design.PIDesign (gains: auto)
 
     @property
     def step_average(self) -> bool:
@@ -178,15 +180,25 @@ def linear_model(ep: ResolvedEndpoint):
                 step=o.step, samples=o.samples, order=o.order, input_scale=ep.input_scale,
                 output_scale=ep.output_scale, where=ep.where, about=o.about)
     if not ep.spec.isolate:
-        return linearize(**args)
-    from cosim.fmu.isolated import call_isolated
+        lin = linearize(**args)
+    else:
+        from cosim.fmu.isolated import call_isolated
 
-    st = ep.path.stat()
-    key = (repr(sorted(args.items())), st.st_mtime_ns, st.st_size)
-    hit = _ISOLATED.get(key)
-    if hit is None:
-        hit = _ISOLATED[key] = call_isolated(linearize, ep.where, "linearization", **args)
-    return hit
+        st = ep.path.stat()
+        key = (repr(sorted(args.items())), st.st_mtime_ns, st.st_size)
+        lin = _ISOLATED.get(key)
+        if lin is None:
+            lin = _ISOLATED[key] = call_isolated(linearize, ep.where, "linearization", **args)
+    return lin if ep.sign == 1.0 else _with_sign(lin, ep.sign)
+
+
+def _with_sign(lin, sign: float):
+    """The linearization of the plant whose input is multiplied by ``sign`` (B, D, u_op)."""
+    import dataclasses
+
+    lti = lin.lti
+    flipped = dataclasses.replace(lti, B=sign * lti.B, D=sign * lti.D, u_op=sign * lti.u_op)
+    return dataclasses.replace(lin, lti=flipped)
 
 
 _ISOLATED: dict = {}  # isolated linearizations, as linearize caches its own
@@ -243,8 +255,56 @@ def resolve_loop(loop, where: str) -> tuple[ResolvedEndpoint, ResolvedEndpoint]:
             ep = resolve(getattr(loop, role), f"{where}.{role}", role)
             check_sampling(ep, loop.sampling.policy, f"{where}.sampling", loop.sampling.phase)
             eps.append(ep)
+        if loop.controller.gains == "auto":
+            eps = designed(loop, where, *eps)
         hit = _LOOPS[key] = (eps[0], eps[1])
     return hit
+
+
+def designed(loop, where: str, plant: ResolvedEndpoint, controller: ResolvedEndpoint):
+    """``gains: auto``: the built-in PI's gains designed from the plant's linear model
+    (:func:`cosim.control.design.design_pi` at the loop's starting period), the plant's
+    input scaled by its gain's sign. (plant, controller) with the design."""
+    import dataclasses
+
+    from cosim.control.design import DesignError, design_pi
+    from fmus import lti_start_values
+
+    field = f"{where}.controller.gains"
+    if loop.controller.fmu != "pi_controller":
+        raise ConfigError(f"{field}: auto designs the built-in pi_controller, not {loop.controller.fmu!r}")
+    given = sorted(set(loop.controller.parameters) & {"A", "B", "C", "D"})
+    if given:
+        raise ConfigError(f"{field}: auto designs the gains; drop {where}.controller.parameters {', '.join(given)}")
+    try:
+        p = lti_of(plant)
+    except (ConfigError, SimulationError):
+        raise
+    except CosimError as e:
+        raise ConfigError(f"{field}: auto needs the plant's linear model, and its linearization failed: {e}") from None
+    try:
+        design = design_pi(p.A, p.B, p.C, p.D, loop.sampling.period)
+    except DesignError as e:
+        raise ConfigError(f"{field}: {e}; give the gains as {where}.controller.parameters {{C: Ki, D: Kp}}") from None
+    if not loop.wave.enabled and loop.sampling.policy == "adaptive":
+        from cosim.control.design import holds_up_to
+
+        limit = holds_up_to(p.A, p.B, p.C, p.D, design, loop.sampling.max_period)
+        design = dataclasses.replace(design, holds_up_to=limit)
+        if limit < loop.sampling.max_period:
+            import sys
+
+            print(f"cosim: warning: {field}: without wave variables the designed gains keep the loop stable up to "
+                  f"T = {limit * 1e3:.3g} ms, below {where}.sampling.max_period {loop.sampling.max_period * 1e3:.3g} ms",
+                  file=sys.stderr)
+    if design.sign != 1.0:
+        plant = dataclasses.replace(plant, sign=design.sign, lti=None if plant.lti is None else dataclasses.replace(
+            plant.lti, B=design.sign * plant.lti.B, D=design.sign * plant.lti.D, u_op=design.sign * plant.lti.u_op))
+    lti = LTI(np.zeros((1, 1)), np.ones((1, 1)), np.array([[design.ki]]), np.array([[design.kp]]), np.zeros((1, 0)),
+              np.zeros(1))
+    start = dict(controller.start_values)
+    start.update(lti_start_values(lti.A, lti.B, lti.C, lti.D, None, lti.x0))
+    return plant, dataclasses.replace(controller, lti=lti, start_values=start, design=design)
 
 
 def lti_of(ep: ResolvedEndpoint) -> LTI:
@@ -290,7 +350,7 @@ def open_endpoint(loop, role: str, where: str):
     if getattr(spec, "isolate", False):  # in a process of its own: a crash there is a failed run here
         from cosim.fmu.isolated import IsolatedFMU as FMUModel  # noqa: F811
     model = FMUModel(ep.path, inputs, outputs, ep.start_values, label=f"{loop.name}.{role}", where=where,
-                     input_scale=ep.input_scale, output_scale=ep.output_scale, rollback=ep.probe)
+                     input_scale=ep.input_scale * ep.sign, output_scale=ep.output_scale, rollback=ep.probe)
     return model, ep
 
 

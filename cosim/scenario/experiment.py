@@ -119,6 +119,10 @@ class Endpoint(Strict):
     default for a third-party FMU), or ``step_average`` — read after stepping over
     [t_k, t_k + T_k], for an FMU whose output is its step average (the IPESH output; the
     built-in controller's ``y_avg``). A plant's output is always sampled before its step.
+
+    ``gains: auto`` (the built-in ``pi_controller`` only) designs the PI's gains from the
+    plant's linear model: passive, the widest bandwidth with 60° of phase margin and 6 dB of
+    gain margin with the network's delay at the starting period (:mod:`cosim.control.design`).
     """
 
     fmu: str
@@ -134,6 +138,7 @@ class Endpoint(Strict):
     disturbance: Disturbance | None = None
     isolate: bool = False
     output_timing: Literal["auto", "before_step", "step_average"] = "auto"
+    gains: Literal["auto"] | None = None
 
     @model_validator(mode="after")
     def _scales_nonzero(self) -> "Endpoint":

@@ -164,6 +164,14 @@ def _utility(args: argparse.Namespace) -> int:
         print(f"{u.name}: U = RMS_continuous / RMS_discrete(T); concave in the rate for T in [{c.T_lo:.4g}, {c.T_hi:.4g}] s"
               + (" (its whole domain)" if c.everywhere else ""))
         if experiment.loops[i].utility is None:
+            from cosim.fmu.models import resolve_loop
+
+            design = resolve_loop(experiment.loops[i], f"loops.{i}")[1].design
+            if design is not None:
+                print(f"  gains: auto: Kp {design.kp:.4g}, Ki {design.ki:.4g}"
+                      + (", the plant's input negated" if design.sign < 0 else "")
+                      + f"; with {design.delay * 1e3:.3g} ms of delay: phase margin {design.phase_margin_deg:.3g} deg, "
+                      f"gain margin {design.gain_margin_db:.3g} dB, crossover {design.crossover:.4g} rad/s")
             m = margins(experiment, i)
             gm = "inf" if not math.isfinite(m["gain_margin_db"]) else f"{m['gain_margin_db']:.3g} dB at {m['phase_crossover']:.4g} rad/s"
             print(f"  continuous loop: gain margin {gm}, phase margin {m['phase_margin_deg']:.3g} deg at "

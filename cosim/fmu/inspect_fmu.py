@@ -89,7 +89,8 @@ def _yaml_value(value) -> str:
 
 
 def yaml_snippet(info: dict) -> str:
-    """A plant endpoint for the experiment YAML: first real input/output, parameters at their start."""
+    """A loop's endpoints for the experiment YAML: the plant (first real input/output,
+    parameters at their start) and the built-in PI with ``gains: auto``."""
     reals = [v for v in info["variables"] if v["type"] in SIGNAL_TYPES]
     first = lambda v: v["name"] + ("[" + ",".join("1" for _ in v["shape"]) + "]" if v.get("shape") else "")
     inputs = [first(v) for v in reals if v["causality"] == "input"]
@@ -108,6 +109,7 @@ def yaml_snippet(info: dict) -> str:
         lines.append(f"  disturbance: {{psd: 1.0, input: {q(inputs[1])}}}   # optional")
     if info["states"] and "co-simulation" in info["interfaces"] and "model exchange" not in info["interfaces"]:
         lines.append(f"  states: [{', '.join(q(s) for s in info['states'])}]")
+    lines.append("controller: {fmu: pi_controller, gains: auto}   # a passive PI designed for this plant")
     return "\n".join(lines)
 
 

@@ -281,11 +281,12 @@ def test_inspect_lists_what_the_yaml_needs(fmus, capsys):
         assert word in text
     # the snippet pastes into an experiment as it is
     snippet = text.split("YAML endpoint:\n")[1]
-    plant = textwrap.dedent(snippet).split("plant:\n")[1]
     import yaml
 
-    spec = yaml.safe_load(textwrap.dedent(plant))
+    loop = yaml.safe_load(textwrap.dedent(snippet))
+    spec = loop["plant"]
     assert spec["input"] == "tau" and spec["parameters"]["gravity"] == 9.81
+    assert loop["controller"] == {"fmu": "pi_controller", "gains": "auto"}
 
 
 def test_inspect_model_exchange_and_fixed_step(fmus, capsys):

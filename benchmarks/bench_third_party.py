@@ -7,7 +7,10 @@ the Reference FMUs' StateSpace with stable matrices), in ``experiments/single_ho
 tracking error and the continuous closed loop's (python-control) as its bound, and their
 ratio. Full-length runs (the tests run 8 s).
 
-    python benchmarks/bench_third_party.py [--duration 180] [--workers 2] [--more]
+    python benchmarks/bench_third_party.py [--duration 180] [--workers 2] [--more] [--auto]
+
+``--auto``: loop 1's controller is ``{fmu: pi_controller, gains: auto}``, designed for the
+plant; the table then gives the designed gains and their margins with the network's delay.
 """
 
 from __future__ import annotations
@@ -35,7 +38,7 @@ MORE = {
 
 
 def _job(args):
-    name, experiment, duration = args
+    name, experiment, duration, auto = args
     from test_real_fmus import PLANTS, SHARED, overrides
 
     if name in MORE:
@@ -47,14 +50,15 @@ def _job(args):
     from cosim.run import run_experiment
 
     path, u, y, params, _ = PLANTS[name]
-    exp, _ = load_experiment(ROOT / "experiments" / experiment, overrides(name, duration))
+    exp, _ = load_experiment(ROOT / "experiments" / experiment,
+                             overrides(name, duration) + (["loops.0.controller.gains=auto"] if auto else []))
     lin = linearize(SHARED / path, u, y, start_values=params)
     with tempfile.TemporaryDirectory() as out:
         report = run_experiment(exp, Path(out) / "r", progress=False, plots=False)
     return {"name": name, "experiment": experiment, "method": lin.method, "A": lin.lti.A.tolist(),
             "B": lin.lti.B.ravel().tolist(), "C": lin.lti.C.ravel().tolist(), "x_start": lin.operating_point["x_start"],
             "margins": margins(exp, 0), "bound": tracking_error(exp, 0), "error": report["loops"][0]["tracking_error"],
-            "status": report["status"]}
+            "status": report["status"], "design": (report.get("models") or {}).get("loop1", {}).get("controller")}
 
 
 def _fmt(M) -> str:
@@ -71,21 +75,25 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=180.0)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--more", action="store_true", help="also the corpus's other continuous plants")
+    ap.add_argument("--auto", action="store_true", help="loop 1's PI designed for each plant (gains: auto)")
     args = ap.parse_args()
     if not SHARED.is_dir():
         sys.exit(f"{SHARED} not found: the third-party FMUs live beside the project")
     names = list(PLANTS) + (list(MORE) if args.more else [])
-    jobs = [(n, e, args.duration) for n in names for e in ("single_hop.yaml", "single_hop_fixed.yaml")]
+    jobs = [(n, e, args.duration, args.auto) for n in names for e in ("single_hop.yaml", "single_hop_fixed.yaml")]
     print(f"{args.duration:g} s runs; error = the report's tracking_error (mean |r − y| after the first reference period), "
           f"bound = the continuous closed loop's")
-    print("| FMU | experiment | linear model | margins (gain, phase) | error | bound | ratio |")
-    print("|---|---|---|---|---:|---:|---:|")
+    print("| FMU | experiment | linear model | margins (gain, phase) | gains: auto (Kp, Ki; margins with delay) | error | bound | ratio |")
+    print("|---|---|---|---|---|---:|---:|---:|")
     with ProcessPoolExecutor(args.workers) as pool:
         for r in pool.map(_job, jobs):
             m = r["margins"]
             gm = "∞" if m["gain_margin_db"] == float("inf") else f"{m['gain_margin_db']:.3g} dB"
             model = f"A = {_fmt(r['A'])}, B = {_fmt(r['B'])}, C = {_fmt(r['C'])}"
-            print(f"| {r['name']} | {r['experiment']} | {model} | {gm}, {m['phase_margin_deg']:.1f}° | "
+            d = r["design"]
+            design = (f"{d['kp']:.4g}, {d['ki']:.4g}; {d['gain_margin_db']:.3g} dB, {d['phase_margin_deg']:.1f}° "
+                      f"at {d['crossover']:.3g} rad/s" if d else "hand-set")
+            print(f"| {r['name']} | {r['experiment']} | {model} | {gm}, {m['phase_margin_deg']:.1f}° | {design} | "
                   f"{r['error']:.4f} | {r['bound']:.4f} | {r['error'] / r['bound']:.3f} |", flush=True)
 
 

@@ -166,7 +166,9 @@ def grid_margins(L: np.ndarray, w: np.ndarray) -> tuple[float, float, float]:
 
 def _stable(A, B, C, D, sign, kp, ki, tau) -> bool:
     """The closed loop with the delay as a 6th-order Padé approximant has its poles in the
-    open left half-plane."""
+    open left half-plane — those the reference reaches and the output sees (``minreal``): a
+    plant zero at the origin cancels the PI's integrator into a mode at 0 that stays hidden,
+    as the continuous loop's analysis treats it (:mod:`cosim.analysis.closed_loop`)."""
     import control as ct
 
     plant = ct.ss(A, sign * B, C, sign * D) if A.shape[0] else ct.ss([], [], [], sign * D)
@@ -174,6 +176,10 @@ def _stable(A, B, C, D, sign, kp, ki, tau) -> bool:
     loop = ct.ss(ct.tf([kp, ki], [1.0, 0.0])) * plant * delay
     closed = ct.feedback(loop, 1)
     poles = np.linalg.eigvals(np.asarray(closed.A)) if closed.nstates else np.array([])
+    if np.all(poles.real < -1e-9):
+        return True
+    seen = ct.minreal(closed, verbose=False)
+    poles = np.linalg.eigvals(np.asarray(seen.A)) if seen.nstates else np.array([])
     return bool(np.all(poles.real < -1e-9))
 
 

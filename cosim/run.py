@@ -89,18 +89,19 @@ def load_models(experiment: Experiment, stack: ExitStack) -> list[tuple[tuple[FM
 def linear_models(experiment: Experiment, pairs, notes: dict | None = None) -> dict | None:
     """Per loop, for ``report.json``: each third-party endpoint's FMU and the interface it ran
     through, the plant's linear model and operating point when the run used one (wave
-    variables, utility), and ``notes`` (:func:`cosim.fmu.models.fit_sampling`: an interface
+    variables, utility, ``gains: auto``), the designed controller, and ``notes`` (:func:`cosim.fmu.models.fit_sampling`: an interface
     chosen, a period rounded); None when every endpoint is built in."""
     from cosim.fmu.models import linear_model
 
     out = {}
     for loop, ends in zip(experiment.loops, pairs):
         entry = {}
+        design = ends[1][1].design
         for role, (_, ep) in zip(("plant", "controller"), ends):
             if not ep.third_party:
                 continue
             entry[role] = {"fmu": ep.path.name, "interface": ep.interface}
-            if role == "plant" and (ep.lti is not None or loop.sampling.policy == "adaptive"):
+            if role == "plant" and (ep.lti is not None or loop.sampling.policy == "adaptive" or design is not None):
                 lin = linear_model(ep)  # cached: the one the run used
                 lti = lin.lti
                 entry[role].update({"method": lin.method, "states": list(lin.states),
@@ -108,6 +109,8 @@ def linear_models(experiment: Experiment, pairs, notes: dict | None = None) -> d
                                     "operating_point": lin.operating_point,
                                     "A": lti.A.tolist(), "B": lti.B.tolist(), "C": lti.C.tolist(), "D": lti.D.tolist(),
                                     "Bw": lti.Bw.tolist()})
+        if design is not None:
+            entry["controller"] = {"gains": "auto", **design.as_dict()}
         if (notes or {}).get(loop.name):
             entry["notes"] = list(notes[loop.name])
         if entry:

@@ -126,6 +126,10 @@ class Endpoint(Strict):
     can take the loop's steps (adaptive sampling, a phase and the wave variables' black-box
     probe vary them), else model exchange when it has it, else its co-simulation stepped at
     its own fixed step with the loop's period rounded to a multiple of it.
+
+    ``gains: auto`` (the built-in ``pi_controller`` only) designs the PI's gains from the
+    plant's linear model: passive, the widest bandwidth with 60° of phase margin and 6 dB of
+    gain margin with the network's delay at the starting period (:mod:`cosim.control.design`).
     """
 
     fmu: str
@@ -142,6 +146,7 @@ class Endpoint(Strict):
     isolate: bool = False
     output_timing: Literal["auto", "before_step", "step_average"] = "auto"
     interface: Literal["auto", "cs", "me"] = "auto"
+    gains: Literal["auto"] | None = None
 
     @model_validator(mode="after")
     def _scales_nonzero(self) -> "Endpoint":

@@ -90,12 +90,17 @@ class LoopUtility:
         w = np.exp(q)
         z = z0 + w
         data = np.array([self.exact(zi) for zi in z])
+        if not np.isfinite(data).all():
+            bad = float(self.period(z[~np.isfinite(data).all(axis=1)][0]))
+            raise ValueError(f"U is not finite at T = {bad:.4g} s (the sampled loop's covariance does not converge there)")
         U, Uz, Uzz = data.T
         Uq, Uqq = w * Uz, w * Uz + w * w * Uzz  # d/dq = w d/dz
         self._q, self._grid = q, data
         self._U = _Hermite(q, U, Uq)
         self._Uq = _Hermite(q, Uq, Uqq)
-        i0, i1 = _longest_run((Uzz < 0) & (Uz > 0))
+        # U' must fall strictly from node to node for its inverse: where U is nearly linear
+        # (or U' is rounding noise) Uzz < 0 can hold while U' repeats or rises between nodes
+        i0, i1 = _longest_run((Uzz < 0) & (Uz > 0), Uz)
         if i1 - i0 < 2:
             raise ValueError("U is not increasing and concave anywhere on the domain: no U'^{-1}")
         # U'^{-1}: q as a function of h = ln U'(z), which decreases where U is concave
@@ -198,14 +203,15 @@ class LoopUtility:
         return math.sqrt(self.loop.variance(T)[0])
 
 
-def _longest_run(mask) -> tuple[int, int]:
-    """[i0, i1): the longest run of True in ``mask``."""
+def _longest_run(mask, falling=None) -> tuple[int, int]:
+    """[i0, i1): the longest run of True in ``mask`` (along which ``falling``, if given,
+    strictly decreases)."""
     best, start = (0, 0), None
     for i, m in enumerate(list(mask) + [False]):
+        if start is not None and (not m or (falling is not None and not falling[i] < falling[i - 1])):
+            best, start = max(best, (start, i), key=lambda r: r[1] - r[0]), None
         if m and start is None:
             start = i
-        elif not m and start is not None:
-            best, start = max(best, (start, i), key=lambda r: r[1] - r[0]), None
     return best
 
 

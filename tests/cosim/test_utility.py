@@ -370,3 +370,18 @@ def test_a_plant_zero_on_the_integrator_is_reduced_and_an_unstable_loop_is_named
     assert 0 < utility(spring, PI, 0.01) < 1
     with pytest.raises(ValueError, match=r"closed-loop poles .*phase margin"):
         LoopUtility(spring, ([[0.0]], [[1.0]], [[-32.1]], [[-8.2]]))
+
+
+def test_a_repeated_slope_keeps_the_inverse_defined(monkeypatch):
+    """U' repeating between grid nodes (U nearly linear, or U' at rounding level) once made
+    scipy refuse U'^{-1} ("`x` must be strictly increasing"): the concave run stops there."""
+    exact = LoopUtility.exact
+
+    def coarse(self, z):
+        U, Uz, Uzz = exact(self, z)
+        return U, float(f"{Uz:.2g}"), Uzz  # two significant digits: neighbouring nodes share U'
+
+    monkeypatch.setattr(LoopUtility, "exact", coarse)
+    u = LoopUtility(PLANT, PI)
+    lo, hi = u.concave_range()
+    assert lo < hi and math.isfinite(u.dU_inv(u.dU(0.5 * (lo + hi))))

@@ -218,7 +218,7 @@ def _lookup(variables: dict, name: str, causalities: tuple[str, ...], where: str
         if not close:  # a physical word may be in the description ("torque" for tau)
             close = [n for n in candidates if name.lower() in (variables[n].description or "").lower()][:3]
         if var is not None:
-            hint = f"it is a {var.causality}"
+            hint = f"it is {'an' if var.causality[0] in 'aeiou' else 'a'} {var.causality}"
         elif close:
             hint = "did you mean " + " or ".join(repr(c) for c in close) + "?"
         elif not candidates:

@@ -160,7 +160,7 @@ class FMUModel:
                 self._slave.instantiate(logMessage=self._log_fmi3)
         except Exception as e:
             self._cleanup()
-            raise FMUError(f"{where}: cannot load {path.name}: {_first_line(e)}{self._last_log()}") from None
+            raise FMUError(f"{where}: cannot load {path.name}: {load_error(e)}{self._last_log()}") from None
         self._loaded = True
 
     def _initialise(self, md, path, where, start_vars, then=None) -> None:
@@ -637,3 +637,65 @@ class FMUModel:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+_LOADABLE: dict[tuple, str | None] = {}  # (path, mtime, size) → None or why its binary does not load
+
+
+def load_error(e: BaseException) -> str:
+    """What the dynamic loader's (or fmpy's binding) error ``e`` means, and what to do."""
+    import re
+
+    text = str(e)
+    m = re.search(r"([\w.+-]+\.so[\w.]*): cannot open shared object file", text)
+    if m:
+        return (f"its binary needs the shared library {m.group(1)}, which is not installed on this system: "
+                f"install it (the package that provides {m.group(1)}) or re-export the FMU for this platform")
+    m = re.search(r"undefined symbol: (\w+)", text)
+    if m:
+        return (f"its binary does not export {m.group(1)}, a function every FMI {'3' if m.group(1).startswith('fmi3') else '2'} "
+                f"binary must provide: the FMU is incomplete; re-export it with a tool that exports all FMI functions")
+    return _first_line(e)
+
+
+def check_loadable(path: Path, where: str) -> None:
+    """Load the FMU's binary (without instantiating it) as the run will, so that a missing
+    shared library or FMI function is reported before anything runs; FMUError naming
+    ``where``.fmu. Cached while the file is unchanged."""
+    st = path.stat()
+    key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
+    if key not in _LOADABLE:
+        _LOADABLE[key] = _load_problem(path, where)
+    if _LOADABLE[key] is not None:
+        raise FMUError(f"{where}.fmu: cannot load {path.name}: {_LOADABLE[key]}")
+
+
+def _load_problem(path: Path, where: str) -> str | None:
+    from fmpy.fmi2 import FMU2Model
+    from fmpy.fmi3 import FMU3Model
+
+    md = read_fmu(path, f"{where}.fmu")
+    cs = md.coSimulation is not None
+    v2 = md.fmiVersion.startswith("2")
+    cls = (FMU2Slave if v2 else FMU3Slave) if cs else (FMU2Model if v2 else FMU3Model)
+    identifier = (md.coSimulation if cs else md.modelExchange).modelIdentifier
+    tmp = tempfile.mkdtemp(prefix="cosim-fmu-")
+    cwd = os.getcwd()
+    try:
+        infos = [i for i in check_archive(path, where) if i.filename.startswith("binaries/")]  # all the loader reads
+        try:
+            extract_archive(path, infos, tmp)
+        except FMUError:
+            raise
+        except Exception as e:  # a bad CRC, a truncated entry, a full disk: as the run's own extraction says
+            raise FMUError(f"{where}.fmu: {path}: cannot be extracted ({_first_line(e)})") from None
+        fmu = cls(guid=md.guid, unzipDirectory=tmp, modelIdentifier=identifier)
+        fmu.freeLibrary()
+        return None
+    except FMUError:
+        raise
+    except Exception as e:
+        return load_error(e)
+    finally:
+        os.chdir(cwd)  # fmpy stays in binaries/<platform> when loading fails
+        shutil.rmtree(tmp, ignore_errors=True)

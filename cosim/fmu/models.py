@@ -96,6 +96,11 @@ def resolve(spec: Endpoint, where: str, role: str) -> ResolvedEndpoint:
         raise ConfigError(f"{where}.fmu: {spec.fmu!r} is neither a built-in model ({known}) nor a path to an .fmu file")
     if not path.is_file():
         raise FMUError(f"{where}.fmu: FMU file {str(path)!r} not found")
+    if not spec.isolate:  # an isolated FMU is loaded only in its own process (same message from there)
+        from cosim.fmu.instance import check_loadable
+
+        check_loadable(path, where)
+    check_signals(path, where, role)
     for field in ("input", "output"):
         if getattr(spec, field) is None:
             raise ConfigError(f"{where}.{field}: required for a third-party FMU (see `cosim inspect {spec.fmu}`)")
@@ -119,6 +124,24 @@ def output_timing(spec: Endpoint, where: str, role: str, default: str) -> str:
         raise ConfigError(f"{where}.output_timing: a plant's output is sampled at t_k, before its step; "
                           f"{timing} applies to controllers only")
     return timing
+
+
+def check_signals(path: Path, where: str, role: str) -> None:
+    """The FMU has a Real (FMI 3: Float64) input and output at all, which a loop's signals
+    need; FMUError naming the field otherwise (its other inputs/outputs listed)."""
+    from cosim.fmu.description import SIGNAL_TYPES, read_fmu
+
+    md = read_fmu(path, f"{where}.fmu")
+    for field, causalities in (("input", ("input",)), ("output", ("output", "local"))):
+        found = [v for v in md.modelVariables if v.causality in causalities]
+        if any(v.type in SIGNAL_TYPES for v in found):
+            continue
+        others = [v for v in found if v.causality == field]
+        have = (f"its {field}s are " + ", ".join(f"{v.name} ({v.type})" for v in others[:6])
+                + (" ..." if len(others) > 6 else "")) if others else f"it has no {field}s at all"
+        raise FMUError(f"{where}.{field}: {path.name} has no Real {field} variable ({have}); a {role} needs one "
+                       f"to {'take the loop signal' if field == 'input' else 'give the loop signal'}: re-export it with "
+                       f"a Real {field} (causality {field}) or use another FMU")
 
 
 def check_variables(path: Path, spec: Endpoint, where: str, disturbance: str | None) -> None:

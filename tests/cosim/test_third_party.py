@@ -319,7 +319,7 @@ def test_names_are_checked_with_the_closest_suggested(fmus):
     msg = _error(fmus, "fmu: {pendulum}, input: tau, output: omega_")
     assert "loops.0.plant.output" in msg and "did you mean 'omega'" in msg
     msg = _error(fmus, "fmu: {pendulum}, input: theta, output: theta")
-    assert "has no input variable 'theta' (it is a output)" in msg
+    assert "has no input variable 'theta' (it is an output)" in msg
     msg = _error(fmus, "fmu: {pendulum}, input: tau, output: theta, parameters: {{lenght: 1}}")
     assert "loops.0.plant.parameters" in msg and "did you mean 'length'" in msg
     msg = _error(fmus, "fmu: {pendulum}, input: tau, output: theta, parameters: {{theta: 1}}")

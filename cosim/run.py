@@ -39,7 +39,7 @@ from cosim.output.report import build_report, report_header, write_report
 from cosim.federates.rti import RTI
 from cosim.federates.sampling import FixedSampling, SamplingClock, loop_phase
 from cosim.federates.streams import STREAM_DISTURBANCE, STREAM_NETWORK, rng
-from cosim.federates.signals import ReferenceSignal, WhiteNoise
+from cosim.federates.signals import WhiteNoise, loop_reference
 from cosim.control.wave import ControllerSide, PlantSide
 from cosim.output.trace import (EVENTS_SCHEMA, EVENTS_TOPIC, LOOP_FORMAT, LOOP_SCHEMA, LOOP_TOPIC, PACKET_FORMAT, PACKET_SCHEMA,
                     PACKET_TOPIC, STATS_SCHEMA, STATS_TOPIC, STATUS_SCHEMA, STATUS_TOPIC, TraceWriter, package_versions)
@@ -139,7 +139,6 @@ def build(experiment: Experiment, pairs: list[tuple[FMUModel, FMUModel]], trace:
         network = ChannelFederate(rti, channel, on_packet)
         network.kind = net.kind
     network_handle = rti.join(network)
-    reference = ReferenceSignal(experiment.reference)
     events = net.events if net.kind in PACKET_LEVEL and network_from is None else []
     breaks = event_instants(net.model_dump(), experiment.duration) if events else []
     records = []
@@ -160,6 +159,7 @@ def build(experiment: Experiment, pairs: list[tuple[FMUModel, FMUModel]], trace:
         clock = SamplingClock(policy, loop_phase(loop.sampling.phase, loop.sampling.period, experiment.seed, i))
         d = loop.plant.disturbance
         noise = WhiteNoise(d.psd, d.bursts, rng(experiment.seed, STREAM_DISTURBANCE, i)) if d is not None else None
+        reference = loop_reference(experiment, plant_ep)
         record = LoopRecord(loop.name, metrics_from=experiment.reference.period, breaks=breaks)
         records.append(record)
         write = None

@@ -81,7 +81,7 @@ def tracking_error(experiment, i: int, points_per_period: int = 400) -> float:
     (``metrics_from`` = the reference period, as the run's report)."""
     import control as ct
 
-    from cosim.federates.signals import ReferenceSignal
+    from cosim.federates.signals import loop_reference
 
     cl = continuous_loop(experiment, i)
     sys = closed_loop(cl)
@@ -91,7 +91,9 @@ def tracking_error(experiment, i: int, points_per_period: int = 400) -> float:
         ident = ct.minreal(sys[1, 0], verbose=False)
         if ident.nstates and np.max(np.linalg.eigvals(np.asarray(ident.A)).real) >= 0:
             raise ConfigError(f"{cl.where}: the continuous closed loop is unstable")
-    ref = ReferenceSignal(experiment.reference)
+    from cosim.fmu.models import resolve_loop
+
+    ref = loop_reference(experiment, resolve_loop(experiment.loops[i], f"loops.{i}")[0])
     if ref.per_sample:
         raise ConfigError("reference.form: the continuous loop needs a time-based reference (form: time)")
     duration, start = experiment.duration, experiment.reference.period

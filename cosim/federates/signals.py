@@ -19,16 +19,30 @@ from cosim.scenario.experiment import Bursts, Reference
 
 
 class ReferenceSignal:
-    """r(t) = offset + amplitude·sin(2π t / period) (or per sample: sin(2π k / samples))."""
+    """r(t) = offset + amplitude·sin(2π t / period) (or per sample: sin(2π k / samples));
+    ``offset`` includes ``y_op``, the loop's plant output at its operating point, when
+    ``spec.about`` is ``operating_point``."""
 
-    def __init__(self, spec: Reference) -> None:
-        self.amplitude, self.offset = spec.amplitude, spec.offset
+    def __init__(self, spec: Reference, y_op: float = 0.0) -> None:
+        self.amplitude = spec.amplitude
+        self.offset = spec.offset + (y_op if spec.about == "operating_point" else 0.0)
         self.per_sample = spec.form == "per_sample"
         self.omega = 2 * math.pi / (spec.samples if self.per_sample else spec.period)
         self.period = spec.period
 
     def __call__(self, t: float, k: int = 0) -> float:
         return self.offset + self.amplitude * math.sin(self.omega * (k if self.per_sample else t))
+
+
+def loop_reference(experiment, plant_ep) -> ReferenceSignal:
+    """The reference of the loop whose plant is ``plant_ep`` (a resolved endpoint): the
+    experiment's, around that plant's operating-point output unless ``about: zero``."""
+    spec = experiment.reference
+    if spec.about == "zero":
+        return ReferenceSignal(spec)
+    from cosim.fmu.models import operating_output
+
+    return ReferenceSignal(spec, operating_output(plant_ep))
 
 
 class WhiteNoise:

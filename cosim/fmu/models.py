@@ -276,6 +276,14 @@ def lti_of(ep: ResolvedEndpoint) -> LTI:
     return ep.lti if ep.lti is not None else linear_model(ep).lti
 
 
+def operating_output(ep: ResolvedEndpoint) -> float:
+    """The endpoint's output at its operating point, in the loop's units: y_op of a
+    third-party FMU's linearization, y = C x0 of a built-in model (its input at 0)."""
+    if ep.third_party:
+        return float(linear_model(ep).lti.y_op)
+    return float(ep.output_scale * (np.asarray(ep.lti.C, float)[:1] @ np.asarray(ep.lti.x0, float).ravel())[0])
+
+
 def _stamps(loop) -> tuple:
     """(size, mtime) of the loop's third-party FMU files: a file replaced is resolved again."""
     stamps = []

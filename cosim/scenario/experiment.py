@@ -34,6 +34,10 @@ class Strict(BaseModel):
 class Reference(Strict):
     """r(t) = offset + amplitude·sin(2π t / period), or per sample r[k] = … sin(2π k / samples).
 
+    ``about``: what the sine is around, besides ``offset`` — each loop's plant output at its
+    operating point (``operating_point``: y_op of a linearized FMU, C x0 of a built-in model)
+    or ``zero``.
+
     The paper defines r per sample (r[k] = sin(2πk/80)); with an adaptive sampling time that
     would change the trajectory itself, so the default is time-based (see paper/NOTES.md).
     """
@@ -42,6 +46,7 @@ class Reference(Strict):
     period: PositiveFloat = 1.0
     amplitude: FiniteFloat = 1.0
     offset: FiniteFloat = 0.0
+    about: Literal["operating_point", "zero"] = "operating_point"
     form: Literal["time", "per_sample"] = "time"
     samples: Annotated[int, Field(gt=0)] = 80
 

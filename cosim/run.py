@@ -174,7 +174,7 @@ def build(experiment: Experiment, pairs: list[tuple[FMUModel, FMUModel]], trace:
         clock = SamplingClock(policy, loop_phase(loop.sampling.phase, loop.sampling.period, experiment.seed, i))
         d = loop.plant.disturbance
         noise = WhiteNoise(d.psd, d.bursts, rng(experiment.seed, STREAM_DISTURBANCE, i)) if d is not None else None
-        reference = loop_reference(experiment, plant_ep)
+        reference = loop_reference(experiment, plant_ep, plant_model)
         record = LoopRecord(loop.name, metrics_from=experiment.reference.period, breaks=breaks)
         records.append(record)
         write = None

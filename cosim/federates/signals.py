@@ -34,14 +34,19 @@ class ReferenceSignal:
         return self.offset + self.amplitude * math.sin(self.omega * (k if self.per_sample else t))
 
 
-def loop_reference(experiment, plant_ep) -> ReferenceSignal:
+def loop_reference(experiment, plant_ep, plant_model=None) -> ReferenceSignal:
     """The reference of the loop whose plant is ``plant_ep`` (a resolved endpoint): the
-    experiment's, around that plant's operating-point output unless ``about: zero``."""
+    experiment's, around that plant's operating-point output unless ``about: zero``.
+    ``plant_model``, loaded and not yet stepped: a third-party plant that the run needs no
+    linear model of, linearized about its start, gives that output itself."""
     spec = experiment.reference
     if spec.about == "zero":
         return ReferenceSignal(spec)
     from cosim.fmu.models import operating_output
 
+    if (plant_model is not None and plant_ep.third_party and plant_ep.lti is None
+            and plant_ep.spec.linearization.about == "start"):
+        return ReferenceSignal(spec, float(plant_model.y[0]))  # y at the start: y_op of a linearization about it
     return ReferenceSignal(spec, operating_output(plant_ep))
 
 

@@ -111,8 +111,8 @@ def test_an_fmu_that_breaks_the_schema_but_loads_gets_one_warning_line(tmp_path,
 
 # The rest of the corpus: no inputs, no dynamics between input and output, non-Real types.
 OTHERS = [
-    ("reference/2.0/BouncingBall.fmu", "u", "h", "has no input variable 'u' (it has no input variables at all)"),
-    ("reference/3.0/VanDerPol.fmu", "u", "x0", "has no input variable 'u' (it has no input variables at all)"),
+    ("reference/2.0/BouncingBall.fmu", "u", "h", "has no Real input variable (it has no inputs at all)"),
+    ("reference/3.0/VanDerPol.fmu", "u", "x0", "has no Real input variable (it has no inputs at all)"),
     ("reference/2.0/Feedthrough.fmu", "Float64_continuous_input", "Float64_continuous_output", "has no continuous states"),
     ("reference/3.0/Feedthrough.fmu", "Float32_continuous_input", "Float32_continuous_output", "is Float32, expected a Real"),
     ("reference/3.0/Feedthrough.fmu", "Boolean_input", "Float64_continuous_output", "is Boolean, expected a Real"),

@@ -7,15 +7,19 @@ enters with its gain's sign σ taken into the input's scale (the plant sees σ·
 
 The network enters the design as what it does to the loop at the starting period T₀: the
 hold (T₀/2) and one period of delay, e^{−sτ} with τ = ``delay_factor``·T₀ (1.5). The gains
-are those of the widest bandwidth — the largest gain crossover ω_c — at which
+are those of the most integral gain K_i — the loop's gain at the reference's low frequencies,
+what tracking needs — at which
 
     L(s) = σ C(s) P(s) e^{−sτ}
 
 keeps a phase margin ≥ ``phase_margin`` (60°) and a gain margin ≥ ``gain_margin_db``
 (6 dB), and whose closed loop (the delay as a Padé approximant, python-control's ``pade``)
 is stable. The search runs over ω_c and the PI corner ω_i = ω_c / r: K_p = 1 / |P(jω_c)
-(1 + ω_i / jω_c)|, K_i = K_p ω_i; at the largest ω_c that works, the r of the largest K_i. The margins are read from the frequency response on a
-grid (``control.stability_margins`` of an FRD model).
+(1 + ω_i / jω_c)|, K_i = K_p ω_i, over 160 crossovers and 11 corners. For most plants the
+largest K_i is also the widest crossover; where the plant has a zero at the origin (a speed
+out of a spring-mass) it is not, and K_i is what tracks. The margins are read from the
+frequency response on a grid (:func:`grid_margins`; python-control's ``stability_margins``
+of the same response agrees, tests/cosim/test_design.py).
 """
 
 from __future__ import annotations
@@ -51,27 +55,35 @@ class PIDesign:
 
 
 def plant_sign(A, B, C, D) -> float:
-    """σ = the sign of the plant's gain at low frequency: of lim_{s→0} s^m P(s), m the
-    number of its poles at the origin (an integrator's gain for A = 0)."""
+    """σ = the sign of the plant's gain at low frequency: of lim_{s→0} s^(m−z) P(s), m and z
+    its poles and zeros at the origin (an integrator's gain for A = 0; a velocity's zero,
+    s/(s² + k), by its slope) — the ratio of the lowest nonzero coefficients of P's
+    numerator and denominator."""
+    import control as ct
+
     A, B, C, D = (np.atleast_2d(np.asarray(M, float)) for M in (A, B, C, D))
-    n = A.shape[0]
-    m = int(np.sum(np.abs(np.linalg.eigvals(A)) < 1e-9)) if n else 0
-    for w in (1e-6, 1e-4, 1e-2):
-        s = 1j * w
-        P = (C @ np.linalg.solve(s * np.eye(n) - A, B) + D)[0, 0] if n else D[0, 0]
-        value = (P * s**m).real
-        if abs(value) > 1e-12 * max(1.0, abs(P * s**m)):
-            return 1.0 if value > 0 else -1.0
-    d = D[0, 0] if D.size else 0.0
-    if d:
-        return math.copysign(1.0, d)
-    raise DesignError("the plant's output does not respond to its input at low frequency")
+    if not A.shape[0]:
+        if D[0, 0]:
+            return math.copysign(1.0, D[0, 0])
+        raise DesignError("the plant's output does not respond to its input")
+    num, den = (np.ravel(c[0][0]) for c in ct.tfdata(ct.ss2tf(A, B[:, :1], C[:1], D[:1, :1])))
+
+    def lowest(c):
+        c = np.where(np.abs(c) > 1e-10 * np.max(np.abs(c), initial=0.0), c, 0.0)
+        nz = np.nonzero(c)[0]
+        return c[nz[-1]] if len(nz) else 0.0
+
+    value = lowest(num) / lowest(den) if lowest(den) else 0.0
+    if value == 0.0:
+        raise DesignError("the plant's output does not respond to its input")
+    return 1.0 if value > 0 else -1.0
 
 
 def design_pi(A, B, C, D, period: float, phase_margin: float = 60.0, gain_margin_db: float = 6.0,
               delay_factor: float = 1.5) -> PIDesign:
-    """The widest-bandwidth passive PI for the plant (A, B, C, D) (first input and output)
-    with the network's delay at ``period`` (see the module docstring); DesignError if none."""
+    """The passive PI of the most integral gain that keeps the margins for the plant
+    (A, B, C, D) (first input and output) with the network's delay at ``period`` (see the
+    module docstring); DesignError if none."""
     A, B, C, D = (np.atleast_2d(np.asarray(M, float)) for M in (A, B, C, D))
     B, C, D = B[:, :1], C[:1], D[:1, :1]
     sign = plant_sign(A, B, C, D)
@@ -107,21 +119,14 @@ def _design(A, B, C, D, sign, period, phase_margin, gain_margin_db, delay_factor
                     best_any = (score, pm, gm_db)
         return found
 
-    # the largest crossover that works: a coarse scan down from π/τ, then bisection above the first hit
-    grid = np.logspace(-3, math.log10(math.pi / tau), 80)[::-1]
-    for j, wc in enumerate(grid):
-        found = attempt(wc)
-        if found is None:
-            continue
-        if j:
-            lo, hi = wc, grid[j - 1]
-            for _ in range(12):
-                mid = math.sqrt(lo * hi)
-                better = attempt(mid)
-                if better is None:
-                    hi = mid
-                else:
-                    lo, found = mid, better
+    # the most integral gain that meets the margins, over every crossover (descending, so a
+    # tie goes to the wider bandwidth)
+    found = None
+    for wc in np.logspace(-3, math.log10(math.pi / tau), 160)[::-1]:
+        candidate = attempt(wc)
+        if candidate is not None and (found is None or candidate.ki > found.ki):
+            found = candidate
+    if found is not None:
         return found
     if best_any[0] == -math.inf:
         raise DesignError(f"no passive PI stabilizes the loop with the network's delay of {tau * 1e3:.3g} ms "

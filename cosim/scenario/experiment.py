@@ -133,7 +133,7 @@ class Endpoint(Strict):
     its own fixed step with the loop's period rounded to a multiple of it.
 
     ``gains: auto`` (the built-in ``pi_controller`` only) designs the PI's gains from the
-    plant's linear model: passive, the widest bandwidth with 60° of phase margin and 6 dB of
+    plant's linear model: passive, the most integral gain that keeps 60° of phase margin and 6 dB of
     gain margin with the network's delay at the starting period (:mod:`cosim.control.design`).
     """
 

@@ -42,7 +42,7 @@ def control_margins(plant, d, period):
 
 @pytest.mark.parametrize("name", list(PLANTS))
 @pytest.mark.parametrize("period", [0.01, 0.05])
-def test_the_design_meets_its_margins_and_is_the_widest(name, period):
+def test_the_design_meets_its_margins_and_has_no_gain_to_spare(name, period):
     plant = PLANTS[name]
     d = design_pi(*plant, period)
     assert d.kp >= 0 and d.ki >= 0  # passive
@@ -54,7 +54,7 @@ def test_the_design_meets_its_margins_and_is_the_widest(name, period):
     delay = ct.ss(ct.tf(*ct.pade(1.5 * period, 10)))
     loop = ct.ss(ct.tf([d.kp, d.ki], [1, 0])) * ct.ss(A, d.sign * B, C, d.sign * D) * delay
     assert np.all(np.linalg.eigvals(np.asarray(ct.feedback(loop, 1).A)).real < 0)
-    # the widest bandwidth: 30 % more gain at the same corner breaks a margin
+    # the margins bind: 30 % more gain at the same corner breaks one
     pm_up, gm_up, _ = control_margins(plant, dataclasses.replace(d, kp=1.3 * d.kp, ki=1.3 * d.ki), period)
     assert pm_up < 60 or gm_up < 6
 
@@ -63,6 +63,10 @@ def test_the_plants_sign_goes_into_its_input():
     assert plant_sign(*PLANTS["robot joint"]) == 1.0
     assert plant_sign(*PLANTS["first order, negative gain"]) == -1.0
     assert design_pi(*PLANTS["first order, negative gain"], 0.01).sign == -1.0
+    # a speed out of an undamped spring-mass, s/(s² + 10): P(jω) is imaginary, its slope at 0 is +
+    speed = ([[0.0, 1.0], [-10.0, 0.0]], [[0.0], [1.0]], [[0.0, 1.0]], [[0.0]])
+    assert plant_sign(*speed) == 1.0
+    assert plant_sign(speed[0], speed[1], [[0.0, -1.0]], speed[3]) == -1.0
 
 
 def test_a_plant_no_passive_pi_stabilizes_is_said_in_one_line():

@@ -58,7 +58,8 @@ def _job(args):
     return {"name": name, "experiment": experiment, "method": lin.method, "A": lin.lti.A.tolist(),
             "B": lin.lti.B.ravel().tolist(), "C": lin.lti.C.ravel().tolist(), "x_start": lin.operating_point["x_start"],
             "margins": margins(exp, 0), "bound": tracking_error(exp, 0), "error": report["loops"][0]["tracking_error"],
-            "status": report["status"], "design": (report.get("models") or {}).get("loop1", {}).get("controller")}
+            "status": report["status"], "design": (report.get("models") or {}).get("loop1", {}).get("controller"),
+            "interface": (report.get("models") or {}).get("loop1", {}).get("plant", {}).get("interface", "-")}
 
 
 def _fmt(M) -> str:
@@ -83,8 +84,9 @@ def main() -> None:
     jobs = [(n, e, args.duration, args.auto) for n in names for e in ("single_hop.yaml", "single_hop_fixed.yaml")]
     print(f"{args.duration:g} s runs; error = the report's tracking_error (mean |r − y| after the first reference period), "
           f"bound = the continuous closed loop's")
-    print("| FMU | experiment | linear model | margins (gain, phase) | gains: auto (Kp, Ki; margins with delay) | error | bound | ratio |")
-    print("|---|---|---|---|---|---:|---:|---:|")
+    print("| FMU | experiment | interface | linear model (source) | margins (gain, phase) | gains: auto (Kp, Ki; margins with delay) "
+          "| error | bound | ratio |")
+    print("|---|---|---|---|---|---|---:|---:|---:|")
     with ProcessPoolExecutor(args.workers) as pool:
         for r in pool.map(_job, jobs):
             m = r["margins"]
@@ -93,7 +95,8 @@ def main() -> None:
             d = r["design"]
             design = (f"{d['kp']:.4g}, {d['ki']:.4g}; {d['gain_margin_db']:.3g} dB, {d['phase_margin_deg']:.1f}° "
                       f"at {d['crossover']:.3g} rad/s" if d else "hand-set")
-            print(f"| {r['name']} | {r['experiment']} | {model} | {gm}, {m['phase_margin_deg']:.1f}° | {design} | "
+            print(f"| {r['name']} | {r['experiment']} | {r['interface']} | {model} ({r['method']}) | {gm}, "
+                  f"{m['phase_margin_deg']:.1f}° | {design} | "
                   f"{r['error']:.4f} | {r['bound']:.4f} | {r['error'] / r['bound']:.3f} |", flush=True)
 
 

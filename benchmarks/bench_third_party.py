@@ -1,6 +1,6 @@
 """Plants exported by real tools as loop 1's plant: the README's third-party table.
 
-For each FMU of ``../shared/fmus`` that issue 14 names (OpenModelica, Dymola FMI 2 and 3,
+For each FMU of ``../shared/fmus`` in the README's table (OpenModelica, Dymola FMI 2 and 3,
 the Reference FMUs' StateSpace with stable matrices), in ``experiments/single_hop.yaml``
 (adaptive, packet network, wave variables) and ``experiments/single_hop_fixed.yaml``
 (fixed T, constant delay): the linear model found, the continuous loop's margins, the run's
@@ -11,6 +11,9 @@ ratio. Full-length runs (the tests run 8 s).
 
 ``--auto``: loop 1's controller is ``{fmu: pi_controller, gains: auto}``, designed for the
 plant; the table then gives the designed gains and their margins with the network's delay.
+With ``--more --auto`` also the SISO plants of ``../shared/fmus/more`` that are not above
+(other tools: qfmu, 20-sim, MapleSim), as ``../shared/tools/dropin.py`` drops them in; a
+plant refused gives its one-line reason.
 """
 
 from __future__ import annotations
@@ -37,12 +40,31 @@ MORE = {
 }
 
 
+# the drop-in plants from tools with no equations here (gains: auto only)
+DROP_IN = {
+    "qfmu 0.2.5 SISO (CS fixed step, ME)": ("more/qfmu_0.2.5_cs_SISO.fmu", "u1", "y1"),
+    "20-sim Body_Block (CS, no state saving)": ("more/20sim_unknown_cs_Body_Block.fmu", "servo_left_input",
+                                                "encoder_left_output"),
+    "MapleSim 2023 CoupledClutches (CS)": ("more/MapleSim_2023_cs_CoupledClutches.fmu", "inputs", "outputs[4]"),
+    "MapleSim 2023 CoupledClutches (ME)": ("more/MapleSim_2023_me_CoupledClutches.fmu", "inputs", "outputs[4]"),
+}
+
+
 def _job(args):
     name, experiment, duration, auto = args
     from test_real_fmus import PLANTS, SHARED, overrides
 
-    if name in MORE:
-        PLANTS[name] = (*MORE[name], {}, None)
+    from cosim.errors import CosimError
+
+    if name in MORE or name in DROP_IN:
+        PLANTS[name] = (*{**MORE, **DROP_IN}[name], {}, None)
+    try:
+        return _run(name, experiment, duration, auto, PLANTS, SHARED, overrides)
+    except CosimError as e:
+        return {"name": name, "experiment": experiment, "refused": str(e)}
+
+
+def _run(name, experiment, duration, auto, PLANTS, SHARED, overrides):
 
     from cosim.analysis.closed_loop import margins, tracking_error
     from cosim.scenario.loading import load_experiment
@@ -52,11 +74,11 @@ def _job(args):
     path, u, y, params, _ = PLANTS[name]
     exp, _ = load_experiment(ROOT / "experiments" / experiment,
                              overrides(name, duration) + (["loops.0.controller.gains=auto"] if auto else []))
-    lin = linearize(SHARED / path, u, y, start_values=params)
     with tempfile.TemporaryDirectory() as out:
         report = run_experiment(exp, Path(out) / "r", progress=False, plots=False)
-    return {"name": name, "experiment": experiment, "method": lin.method, "A": lin.lti.A.tolist(),
-            "B": lin.lti.B.ravel().tolist(), "C": lin.lti.C.ravel().tolist(), "x_start": lin.operating_point["x_start"],
+    lin = linearize(SHARED / path, u, y, start_values=params, method=exp.loops[0].plant.linearization.method)
+    return {"name": name, "experiment": experiment, "method": lin.method + ("" if lin.about == "start" else f", about {lin.about}"), "A": lin.lti.A.tolist(),
+            "B": lin.lti.B.ravel().tolist(), "C": lin.lti.C.ravel().tolist(), "x_start": lin.operating_point.get("x_start"),
             "margins": margins(exp, 0), "bound": tracking_error(exp, 0), "error": report["loops"][0]["tracking_error"],
             "status": report["status"], "design": (report.get("models") or {}).get("loop1", {}).get("controller"),
             "interface": (report.get("models") or {}).get("loop1", {}).get("plant", {}).get("interface", "-")}
@@ -82,6 +104,8 @@ def main() -> None:
         sys.exit(f"{SHARED} not found: the third-party FMUs live beside the project")
     names = list(PLANTS) + (list(MORE) if args.more else [])
     jobs = [(n, e, args.duration, args.auto) for n in names for e in ("single_hop.yaml", "single_hop_fixed.yaml")]
+    if args.more and args.auto:
+        jobs += [(n, "single_hop.yaml", args.duration, True) for n in DROP_IN]
     print(f"{args.duration:g} s runs; error = the report's tracking_error (mean |r − y| after the first reference period), "
           f"bound = the continuous closed loop's")
     print("| FMU | experiment | interface | linear model (source) | margins (gain, phase) | gains: auto (Kp, Ki; margins with delay) "
@@ -89,6 +113,9 @@ def main() -> None:
     print("|---|---|---|---|---|---|---:|---:|---:|")
     with ProcessPoolExecutor(args.workers) as pool:
         for r in pool.map(_job, jobs):
+            if "refused" in r:
+                print(f"| {r['name']} | {r['experiment']} | refused: {r['refused']} ||||||", flush=True)
+                continue
             m = r["margins"]
             gm = "∞" if m["gain_margin_db"] == float("inf") else f"{m['gain_margin_db']:.3g} dB"
             model = f"A = {_fmt(r['A'])}, B = {_fmt(r['B'])}, C = {_fmt(r['C'])}"

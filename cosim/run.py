@@ -104,11 +104,13 @@ def linear_models(experiment: Experiment, pairs, notes: dict | None = None) -> d
             if role == "plant" and (ep.lti is not None or loop.sampling.policy == "adaptive" or design is not None):
                 lin = linear_model(ep)  # cached: the one the run used
                 lti = lin.lti
-                entry[role].update({"method": lin.method, "states": list(lin.states),
+                entry[role].update({"method": lin.method, "about": lin.about, "states": list(lin.states),
                                     "response": ep.response if loop.wave.enabled else None,
                                     "operating_point": lin.operating_point,
                                     "A": lti.A.tolist(), "B": lti.B.tolist(), "C": lti.C.tolist(), "D": lti.D.tolist(),
                                     "Bw": lti.Bw.tolist()})
+                if lin.note:
+                    entry[role]["note"] = lin.note
         if design is not None:
             entry["controller"] = {"gains": "auto", **design.as_dict()}
         if (notes or {}).get(loop.name):

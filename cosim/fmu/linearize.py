@@ -1,22 +1,34 @@
 """The LTI model of a third-party FMU around its operating point: x' = A x + B u + Bw w, y = C x + D u.
 
-The utility function (eq. 13) and the wave variables' IPESH response need the plant's
-matrices; a third-party FMU only gives its equations to a solver. Two ways, by what the
-FMU offers:
+The utility function (eq. 13), the wave variables' IPESH response and ``gains: auto`` need
+the plant's matrices; a third-party FMU only gives its equations to a solver. Two ways, by
+what the FMU offers (``linearization.method``):
 
-* ``model_exchange``: central finite differences of the derivatives and the output in the
-  states and inputs, through the ME interface (setContinuousStates / get derivatives), at
-  the initial state and the inputs' start values. The states are the FMU's continuous
-  states, named by its ModelStructure.
-* ``identification`` (co-simulation only): step the FMU with ``samples`` steps of
-  ``step`` s, each input a random ±``amplitude`` around its start value, and fit by least
-  squares the sampled system x(k+1) = Φ x(k) + Γ u(k) + c. A step reads the output at its
-  end with its input still applied: y(k+1) = C x(k+1) + D u(k). D is the output's jump when
-  the input is set without a step. With the states named (``states:`` in the YAML) x is
-  read from those variables and C fitted to y(k+1) − D u(k); otherwise an ARX model of
+* ``jacobian`` (``model_exchange``): central finite differences of the derivatives and the
+  output in the states and inputs (or the FMU's directional derivatives), through the ME
+  interface (setContinuousStates / get derivatives), at the initial state and the inputs'
+  start values or at the steady state. The states are the FMU's continuous states, named
+  by its ModelStructure.
+* ``identify`` (``identification``): step the FMU (co-simulation; model exchange through
+  CVode where it has no co-simulation) with ``samples`` steps of ``step`` s, the inputs a
+  random ±``amplitude`` about their start values, once without (the free response) and
+  once with the mirrored excitation; the excited less the free run is the forced response,
+  fitted by least squares to the sampled system x(k+1) = Φ x(k) + Γ u(k) + c. Where the two
+  excited runs do not answer in opposite ways (a clutch, a saturation, a dead zone at the
+  operating point) no linear model holds, and it is refused. A step reads the output at
+  its end with its input still applied: y(k+1) = C x(k+1) + D u(k). D is the output's jump
+  when the input is set without a step. With the states named (``states:`` in the YAML) x
+  is read from those variables and C fitted to y(k+1) − D u(k); otherwise an ARX model of
   y(k) − D u(k−1), its output and input orders the lowest that fit (see :func:`_fit_arx`),
   gives x in observer form. Then A = log(Φ)/h, B = F1⁻¹ Γ (F1 = ∫0^h e^{As} ds: exact for a
-  held input).
+  held input). ``about: trajectory`` fits the samples after the first quarter: the model
+  along the trajectory the plant follows, its start-up mode left out.
+
+``auto`` takes the Jacobian where the FMU has model exchange and checks it against the
+FMU's own forced response; where the Jacobian says the output does not depend on the input
+or mispredicts the response by more than ``JACOBIAN_FIT`` (a hybrid plant whose mode at its
+start is not the one it operates in), the model is identified along the trajectory from the
+same runs, and the result's ``note`` says so.
 
 The result is in the loop's units (``input_scale``/``output_scale`` applied to B, C, D)
 and the state of the FMU's: the b blocks read x from the named variables.
@@ -46,6 +58,8 @@ class Linearization:
     method: str  # "model_exchange" | "identification" | "identification (ARX, order n)"
     residual: float  # relative RMS residual of the fit (0 for finite differences)
     operating_point: dict[str, float]  # x, u, y at which the model holds
+    about: str = "start"  # where the model holds: start | steady | trajectory
+    note: str = ""  # why the model is not what was asked for (said once as a warning)
 
 
 _CACHE: dict[tuple, Linearization] = {}
@@ -53,6 +67,12 @@ IDENTIFICATION_TOLERANCE = 1e-10
 ARX_MAX_ORDER = 6
 ARX_FIT = 1e-7  # relative residual of an exact ARX fit
 ZERO_POLE = 1e-6  # |z| of a sampled pole that is no mode: log below −13.8/h
+# the responses to +a and −a of an input that acts both ways cancel; a clutch, a
+# saturation or a dead zone at the operating point leaves this fraction or more of them
+ONE_WAY = 0.3
+JACOBIAN_FIT = 0.2  # the Jacobian's relative prediction error of the measured response it is informative within
+TRAJECTORY_SKIP = 0.25  # the share of the samples a trajectory's fit leaves out: the start-up mode
+METHODS = {"jacobian": "model_exchange", "identify": "identification"}  # the schema's names
 
 
 def linearize(path: str | Path, input: str, output: str, disturbance: str | None = None,
@@ -60,7 +80,12 @@ def linearize(path: str | Path, input: str, output: str, disturbance: str | None
               method: str = "auto", amplitude: float = 1e-3, step: float = 0.01, samples: int = 400,
               order: int | None = None, input_scale: float = 1.0, output_scale: float = 1.0,
               where: str = "", about: str = "start") -> Linearization:
-    """The LTI model of the FMU at ``path`` (see the module docstring); cached per file."""
+    """The LTI model of the FMU at ``path`` (see the module docstring); cached per file.
+
+    ``method: auto`` takes the Jacobian through model exchange where the FMU has it and it
+    is informative; where it says the output does not depend on the input at all (a hybrid
+    plant whose mode at its start decouples them: a clutch still open), the model is
+    identified along the plant's trajectory instead, and ``note`` says so."""
     path = Path(path)
     where = where or path.name
     md = read_fmu(path, where)
@@ -71,20 +96,51 @@ def linearize(path: str | Path, input: str, output: str, disturbance: str | None
     hit = _CACHE.get(key)
     if hit is not None:
         return hit
-    if method == "auto":
-        method = "model_exchange" if md.modelExchange is not None else "identification"
-    if method == "model_exchange":
+    name = path.name
+    asked = METHODS.get(method, method)
+    use = asked
+    if asked == "auto":
+        use = "model_exchange" if md.modelExchange is not None and about != "trajectory" else "identification"
+    note, measured = "", None
+    if use == "model_exchange":
         if md.modelExchange is None:
-            raise FMUError(f"{where}.linearization.method: {path.name} has no model exchange interface "
-                           f"(use identification)")
+            raise FMUError(f"{where}.linearization.method: {name} has no model exchange interface for a Jacobian "
+                           f"(use identify)")
+        if about == "trajectory":
+            raise FMUError(f"{where}.linearization.about: a model along the trajectory is identified, not a "
+                           f"Jacobian: use method: identify or auto")
         A, B, C, D, Bw, names, op, label = _finite_differences(path, input, output, disturbance, start_values, where, about)
         residual = 0.0
-    else:
-        if md.coSimulation is None:
-            raise FMUError(f"{where}.linearization.method: {path.name} has no co-simulation interface "
-                           f"(use model_exchange)")
-        A, B, C, D, Bw, names, op, residual, label = _identify(
-            path, input, output, disturbance, start_values, states, amplitude, step, samples, order, where)
+        if asked == "auto" and about == "start":  # is the Jacobian informative? the FMU's own response says
+            inputs = [input] + ([disturbance] if disturbance else [])
+            measured = _responses(path, inputs, [output] + list(states or []), start_values, amplitude, step, samples,
+                                  where, kind="CS" if md.coSimulation is not None else "ME")
+            if _decoupled(A, B, C, D):
+                note = (f"the Jacobian of {name} at its start says {output} does not depend on {input} (a hybrid "
+                        f"plant in a mode that decouples them): identified along its trajectory instead")
+            else:
+                error = _prediction_error(A, np.column_stack([B, Bw]), C, D, measured, step)
+                if error > JACOBIAN_FIT:
+                    note = (f"the Jacobian of {name} at its start predicts {output}'s response to {input} ±{amplitude:g} "
+                            f"over {samples * step:g} s with a {error:.0%} error (a hybrid or strongly nonlinear plant): "
+                            f"identified along its trajectory instead")
+            if note:
+                use, about = "identification", "trajectory"
+    if use == "identification":
+        if about == "steady":
+            raise FMUError(f"{where}.linearization.about: the steady state is found through model exchange "
+                           f"(method: jacobian); identification holds at the start or along the trajectory")
+        try:
+            A, B, C, D, Bw, names, op, residual, label = _identify(
+                path, input, output, disturbance, start_values, states, amplitude, step, samples, order, where,
+                kind="CS" if md.coSimulation is not None else "ME",
+                skip=int(TRAJECTORY_SKIP * samples) if about == "trajectory" else 0, responses=measured)
+        except _NoResponse:
+            if not note:
+                raise
+            raise FMUError(f"{where}.linearization: the plant's output does not depend on its input: {output} of "
+                           f"{name} answers {input} neither in its Jacobian at its start nor in its response to "
+                           f"±{amplitude:g} over {samples * step:g} s: choose an input that drives the output") from None
     B, C, D = B * input_scale, C * output_scale, D * output_scale * input_scale
     n = A.shape[0]
     x_op = np.asarray(op.get("x") or np.zeros(n), float).reshape(n) if n else np.zeros(0)
@@ -93,9 +149,30 @@ def linearize(path: str | Path, input: str, output: str, disturbance: str | None
     lti = LTI(A, B, C, D, Bw, np.zeros(n), x_op=x_op, u_op=float(u[0]) / input_scale,
               w_op=float(u[1]) if disturbance and len(u) > 1 else 0.0, y_op=float((op.get("y") or [0.0])[0]) * output_scale,
               f_op=f_op)
-    result = Linearization(lti, tuple(names), label, float(residual), op)
+    result = Linearization(lti, tuple(names), label, float(residual), op, about, note)
     _CACHE[key] = result
     return result
+
+
+class _NoResponse(FMUError):
+    """The output did not move with the excitation."""
+
+
+def _decoupled(A, B, C, D) -> bool:
+    """Whether by the model y does not depend on u at all: no feedthrough and every Markov
+    parameter C Aᵏ B (k < n) zero to the rounding of the Jacobian's own entries."""
+    A, B, C, D = (np.atleast_2d(np.asarray(M, float)) for M in (A, B, C, D))
+    b, c = B[:, :1], C[:1]
+    scale = max(1.0, float(np.max(np.abs(A), initial=0.0)))
+    size = float(np.max(np.abs(b), initial=0.0)) * float(np.max(np.abs(c), initial=0.0))
+    if abs(D[0, 0]) > 1e-12 * max(1.0, size):
+        return False
+    v = b
+    for k in range(A.shape[0]):
+        if abs(float((c @ v)[0, 0])) > 1e-9 * size * scale ** k:
+            return False
+        v = A @ v
+    return True
 
 
 # ------------------------------------------------------------------ model exchange
@@ -246,82 +323,142 @@ def _steady_state(f, x_start, u0, where, name):
 # ------------------------------------------------------------------ identification
 
 
-def _identify(path, input, output, disturbance, start_values, states, amplitude, h, N, order, where):
-    """The sampled model from two runs of the FMU from its start: one with the inputs held
-    at their start values (the free response — the FMU may start away from a rest), one
-    with the ±amplitude excitation; their difference is the forced response from rest,
-    which an affine plant follows exactly."""
-    inputs = [input] + ([disturbance] if disturbance else [])
-    states = list(states or [])
-    nu = len(inputs)
-    rng = np.random.default_rng(12345)
-    excitation = amplitude * rng.choice([-1.0, 1.0], size=(N, nu))
+@dataclass(frozen=True)
+class _Responses:
+    """Three runs of the FMU from its start, ``N`` steps of ``h``: excited, free, mirrored."""
+    u0: np.ndarray
+    dU: np.ndarray  # (N, inputs): the excitation
+    Y: np.ndarray  # (N + 1, 1 + states): excited
+    free: np.ndarray
+    mirror: np.ndarray
+    d: float  # the output's jump when the input alone changes
 
-    def run(excite: bool):
+    def forced(self):
+        """The forced response from rest: the excited less the free run (an affine plant's
+        exactly). The mirrored run only checks that the input acts both ways (:func:`_one_way`)."""
+        return self.Y - self.free
+
+
+def _responses(path, inputs, outputs, start_values, amplitude, h, N, where, kind) -> _Responses:
+    rng = np.random.default_rng(12345)
+    nu = len(inputs)
+    excitation = amplitude * rng.choice([-1.0, 1.0], size=(N, nu))
+    name = Path(path).name
+
+    def run(sign: float):
         # a measurement: the FMU's own solver as tight as it goes (Dymola's default 1e-4 buries
         # a 1e-3 excitation's response in integration error)
-        model = FMUModel(path, inputs, [output] + states, start_values, label=f"{Path(path).stem}-identify", where=where,
-                         kind="CS", tolerance=IDENTIFICATION_TOLERANCE)
+        model = FMUModel(path, inputs, outputs, start_values, label=f"{Path(path).stem}-identify", where=where,
+                         kind=kind, tolerance=IDENTIFICATION_TOLERANCE, rtol=IDENTIFICATION_TOLERANCE)
         try:
             u0 = np.array(model.current_inputs()[:nu])
-            U = u0 + (excitation if excite else np.zeros_like(excitation))
-            Y = np.zeros((N + 1, 1 + len(states)))
+            U = u0 + sign * excitation
+            Y = np.zeros((N + 1, len(outputs)))
             Y[0] = list(model.y)
             for k in range(N):
                 for i in range(nu):
                     model.u[i] = U[k, i]
                 model.step(k * h, h)
                 Y[k + 1] = list(model.y)
-            # feedthrough: the output's jump when the input alone changes
             y_before = model.y[0]
             model.u[0] = U[-1, 0] + amplitude
             model.set_inputs(N * h)
-            return u0, U, Y, (model.y[0] - y_before) / amplitude
+            return u0, Y, (model.y[0] - y_before) / amplitude
         except FMUError:
             raise
         except Exception as e:
-            raise FMUError(f"{where}: identification of {Path(path).name} failed: {_first_line(e)}{model.last_log()}") from None
+            raise FMUError(f"{where}: identification of {name} failed: {_first_line(e)}{model.last_log()}") from None
         finally:
             model.close()
 
-    u0, U, Y, d = run(True)
-    _, _, Y_free, _ = run(False)
-    D = np.array([[d]])
-    dU, dY = U - u0, Y - Y_free
+    u0, Y, d = run(1.0)
+    _, free, _ = run(0.0)
+    _, mirror, _ = run(-1.0)
+    return _Responses(u0, excitation, Y, free, mirror, d)
+
+
+def _one_way(r: _Responses, skip: int) -> float:
+    """How far the responses to the excitation and its mirror are from opposite: ‖up + down‖
+    / (‖up‖ + ‖down‖), 0 for an input that acts both ways in proportion (nan: no response)."""
+    up, down = r.Y[skip:, 0] - r.free[skip:, 0], r.mirror[skip:, 0] - r.free[skip:, 0]
+    size = np.linalg.norm(up) + np.linalg.norm(down)
+    if size <= 1e-12 * max(1.0, abs(float(r.Y[0, 0]))) * np.sqrt(len(up)):
+        return float("nan")
+    return float(np.linalg.norm(up + down) / size)
+
+
+def _prediction_error(A, B, C, D, r: _Responses, h) -> float:
+    """The relative RMS error of the model's prediction of the measured forced response."""
+    n, nu = A.shape[0], r.dU.shape[1]
+    Bu = np.zeros((n, nu))
+    Bu[:, :min(nu, B.shape[1])] = B[:, :nu]
+    Phi, F1, _ = integrals(np.asarray(A, float), h)
+    Gam = F1 @ Bu
+    x = np.zeros(n)
+    pred = np.zeros(len(r.dU) + 1)
+    for k, u in enumerate(r.dU):  # y(k+1) is read with u(k) still applied
+        x = Phi @ x + Gam @ u
+        pred[k + 1] = float((C[:1] @ x)[0]) + float(D[0, 0]) * u[0]
+    y = r.forced()[:, 0]
+    return float(np.linalg.norm(pred - y) / max(np.linalg.norm(y), 1e-300))
+
+
+def _identify(path, input, output, disturbance, start_values, states, amplitude, h, N, order, where, kind="CS", skip=0,
+              responses: _Responses | None = None):
+    """The sampled model from the forced response (:class:`_Responses`); where the excitation
+    and its mirror do not answer in opposite ways (the input acts one way only at the
+    operating point) no linear model holds. ``kind``: the interface stepped (``ME`` through
+    CVode for an FMU without co-simulation); ``skip``: the samples the fit leaves out
+    (``about: trajectory``: the start-up mode)."""
+    inputs = [input] + ([disturbance] if disturbance else [])
+    states = list(states or [])
+    name = Path(path).name
+    r = responses or _responses(path, inputs, [output] + states, start_values, amplitude, h, N, where, kind)
+    one_way = _one_way(r, skip)
+    if one_way > ONE_WAY:
+        raise FMUError(f"{where}.linearization: {output} of {name} does not answer {input} ±{amplitude:g} in "
+                       f"proportion (the two responses sum to {one_way:.0%} of their size, not 0: a clutch, a "
+                       f"saturation or a dead zone at the operating point), so no linear model or PI holds "
+                       f"there: start the input where it acts both ways (parameters) or use another input")
+    u0, U, Y, Y_free = r.u0, r.u0 + r.dU, r.Y, r.free
+    D = np.array([[r.d]])
+    dU = r.dU
+    dY = r.forced()
     y = dY[:, 0]
-    op = {"x": Y[0, 1:].tolist(), "u": u0.tolist(), "y": [float(Y[0, 0])]}
+    op = {"x": Y_free[skip, 1:].tolist(), "u": u0.tolist(), "y": [float(Y_free[skip, 0])]}
     if states:
-        X = dY[:, 1:]
-        Phi, Gam, residual = _fit_state(X, dU)
+        X = dY[skip:, 1:]
+        Phi, Gam, residual = _fit_state(X, dU[skip:])
         # y(k+1) is read with u(k) still applied: y(k+1) = C x(k+1) + D u(k)
-        Cfit, cres = _lstsq(np.column_stack([X[1:], np.ones(N)]), y[1:] - D[0, 0] * dU[:, 0])
+        Cfit, cres = _lstsq(np.column_stack([X[1:], np.ones(N - skip)]), y[skip + 1:] - D[0, 0] * dU[skip:, 0])
         C = Cfit[:-1].reshape(1, -1)
         residual = max(residual, cres)
         label, names = "identification", states
     else:
-        name = Path(path).name
         if np.max(np.abs(y)) <= 1e-12 * max(1.0, abs(float(Y[0, 0]))):
-            raise FMUError(f"{where}.linearization.amplitude: {output} of {name} did not move in {N} steps of {h:g} s "
+            raise _NoResponse(f"{where}.linearization.amplitude: {output} of {name} did not move in {N} steps of {h:g} s "
                            f"with {input} ±{amplitude:g} about its start (a quantized output or a dead zone): "
                            f"raise linearization.amplitude or use an output that follows the input smoothly")
         z = y.copy()
         z[1:] -= D[0, 0] * dU[:, 0]  # C x(k): the output less the feedthrough the jump measured
         if np.linalg.norm(z) <= 1e-9 * np.linalg.norm(y):
-            raise _static(where, name, input, output, D[0, 0])
-        a, b, residual = _fit_arx(z, dU, order)
+            raise _static(where, name, input, output, D[0, 0], amplitude, op["y"][0])
+        a, b, residual = _fit_arx(z, dU, order, first=skip)
         Phi, Gam, C, d = _realize(a, b, where, name)
         if Phi.shape[0] == 0:
-            raise _static(where, name, input, output, D[0, 0] + d[0])
+            raise _static(where, name, input, output, D[0, 0] + d[0], amplitude, op["y"][0])
         D = D + d[0]  # the feedthrough the jump did not show (an FMU that updates outputs only in a step)
         if disturbance and abs(d[1]) > 1e-6 * _markov_scale(Phi, Gam[:, 1], C, d[1])[0]:
             raise FMUError(f"{where}.disturbance: {output} of {name} follows {disturbance} directly ({d[1]:.3g} per "
                            f"unit within the step), and the model y = C x + D u has no such term: use a disturbance "
                            f"input that acts through the plant's dynamics")
         label, names = f"identification (ARX, order {Phi.shape[0]})", []
-    A, B_all = _continuous(Phi, Gam, h, where, Path(path).name)
-    if states:  # the drift at the start, from the free response's first step: x(h) − x(0) = F1 f_op
+    if kind == "ME":
+        label += " through model exchange"
+    A, B_all = _continuous(Phi, Gam, h, where, name)
+    if states:  # the drift where the model holds, from the free response's next step: x(h) − x(0) = F1 f_op
         _, F1, _ = integrals(A, h)
-        op["dx"] = np.linalg.solve(F1, Y_free[1, 1:] - Y_free[0, 1:]).tolist()
+        op["dx"] = np.linalg.solve(F1, Y_free[skip + 1, 1:] - Y_free[skip, 1:]).tolist()
     B, Bw = B_all[:, :1], B_all[:, 1:2] if disturbance else np.zeros((A.shape[0], 0))
     return A, B, C, D, Bw, names, op, residual, label
 
@@ -345,7 +482,7 @@ def _fit_state(X, U):
     return coef[:n].T, coef[n:n + U.shape[1]].T, residual
 
 
-def _fit_arx(y, U, order):
+def _fit_arx(y, U, order, first=0):
     """The output's sampled model from the forced response (from rest) by least squares,
 
         y(k) = Σ_{i=1}^{na} a_i y(k−i) + Σ_{i=1}^{nb} b_i u(k−i) + c,    1 ≤ nb ≤ na + 1,
@@ -361,12 +498,14 @@ def _fit_arx(y, U, order):
     extra terms fit the nonlinearity), the lowest within a factor 10 of the best ρ over
     na ≤ ``ARX_MAX_ORDER``. ``order`` fixes na; nb is still the data's.
 
+    ``first``: the first sample fitted (the regressors may reach before it).
+
     Returns a (na,), b (nb, number of inputs) and ρ.
     """
     N, nu = U.shape
 
     def fit(na, nb):
-        rows = np.arange(max(na, nb), N + 1)
+        rows = np.arange(max(na, nb, first), N + 1)
         cols = [y[rows - i] for i in range(1, na + 1)] + [U[rows - i, j] for j in range(nu) for i in range(1, nb + 1)]
         M = np.column_stack(cols + [np.ones(len(rows))])
         coef, residual = _lstsq(M, y[rows])
@@ -430,12 +569,14 @@ def _observer(a, b):
     """Φ = [a | I; 0], Γ = b, C = e₁: x₁(k) = y(k) of y(k) = Σ a_i y(k−i) + Σ b_i u(k−i)."""
     n = len(a)
     Phi = np.zeros((n, n))
-    Phi[:, 0] = a
-    Phi[: n - 1, 1:] = np.eye(n - 1)
+    if n:
+        Phi[:, 0] = a
+        Phi[: n - 1, 1:] = np.eye(n - 1)
     C = np.zeros((1, n))
     if n:
         C[0, 0] = 1.0
-    return Phi, np.array(b, float).reshape(n, -1), C
+    b = np.array(b, float)
+    return Phi, b.reshape(n, b.shape[-1] if b.ndim == 2 else -1) if b.size else np.zeros((n, 1)), C
 
 
 def _markov_scale(Phi, Gam, C, d):
@@ -448,7 +589,11 @@ def _markov_scale(Phi, Gam, C, d):
     return np.maximum(h, 1e-300)
 
 
-def _static(where, name, input, output, D):
+def _static(where, name, input, output, D, amplitude=1.0, y_scale=1.0):
+    if abs(D) * amplitude <= 1e-9 * max(1.0, abs(y_scale)):  # what is left is the solver's rounding
+        return _NoResponse(f"{where}.linearization: {output} of {name} does not respond to {input} ±{amplitude:g} where "
+                        f"the model would hold (a hybrid plant in a mode that decouples them, or an input that "
+                        f"acts elsewhere): use another input or output")
     return FMUError(f"{where}.linearization: {output} of {name} follows {input} with no dynamics "
                     f"(y = {D:.6g} u within the step): a sampled loop needs a plant with dynamics")
 

@@ -15,6 +15,7 @@ see paper/NOTES.md).
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -321,6 +322,9 @@ def linear_model(ep: ResolvedEndpoint):
         lin = _ISOLATED.get(key)
         if lin is None:
             lin = _ISOLATED[key] = call_isolated(linearize, ep.where, "linearization", **args)
+    if lin.note and (ep.where, lin.note) not in _NOTED:
+        _NOTED.add((ep.where, lin.note))
+        print(f"cosim: warning: {ep.where}.linearization: {lin.note}", file=sys.stderr)
     return lin if ep.sign == 1.0 else _with_sign(lin, ep.sign)
 
 
@@ -334,11 +338,15 @@ def _with_sign(lin, sign: float):
 
 
 _ISOLATED: dict = {}  # isolated linearizations, as linearize caches its own
+_NOTED: set = set()  # the linearization notes already said
 
 
 def with_linear_model(ep: ResolvedEndpoint, why: str) -> ResolvedEndpoint:
-    """``ep`` with ``lti`` (and ``states``) from linearization, for the wave variables' b
-    block; ConfigError saying why when the model's state cannot be read."""
+    """``ep`` with ``lti`` from linearization, for the wave variables' b block, and how the
+    IPESH response C_d x(k) is had: from the named ``states`` (``response: state``), measured
+    on the FMU from a saved state (``probe``), or estimated by an observer on the identified
+    model where the FMU can neither save its state nor vary its step (``observer``);
+    ConfigError saying why when none applies."""
     import dataclasses
 
     if ep.lti is not None:

@@ -89,19 +89,27 @@ class UtilityTable(Strict):
 
 
 class Linearization(Strict):
-    """How a third-party FMU's LTI model (utility, wave variables) is obtained.
+    """How a third-party FMU's LTI model (utility, wave variables, ``gains: auto``) is obtained.
 
-    ``auto``: finite differences through model exchange if the FMU has it, else
-    identification from a short random excitation through co-simulation (``step`` s per
-    sample, ``samples`` samples, inputs ±``amplitude`` around their start values).
-    ``order``: the model order identified when the states are unknown (default: found
-    from the data). ``about``: the operating point — the FMU's own start (its initial
-    state and the inputs' start values: ``start``) or the steady state it reaches with those
-    inputs (``steady``, found with model exchange); the model is in deviations from it.
+    ``method``: ``jacobian`` — finite differences (or the FMU's directional derivatives)
+    through model exchange; ``identify`` — a short random excitation (``samples`` steps of
+    ``step`` s, the input ±``amplitude`` about its start value, and its mirror), fitted by
+    least squares, through co-simulation (model exchange for an FMU without it); ``auto``
+    (default) — the Jacobian where the FMU offers model exchange and the Jacobian says the
+    output depends on the input, identification otherwise (a hybrid plant whose mode at
+    the start decouples them), said in one warning line. ``model_exchange`` and
+    ``identification`` are the same as ``jacobian`` and ``identify``.
+    ``about``: where the model holds — the FMU's own start (its initial state and the
+    inputs' start values: ``start``), the steady state it reaches with those inputs
+    (``steady``, found through model exchange) or along the trajectory it follows from its
+    start (``trajectory``, identified from the samples after the first quarter: a hybrid
+    plant's start-up mode is left out). The model is in deviations from that point.
+    ``order``: the model order identified when the states are unknown (default: found from
+    the data).
     """
 
-    method: Literal["auto", "model_exchange", "identification"] = "auto"
-    about: Literal["start", "steady"] = "start"
+    method: Literal["auto", "jacobian", "identify", "model_exchange", "identification"] = "auto"
+    about: Literal["start", "steady", "trajectory"] = "start"
     amplitude: PositiveFloat = 1e-3
     step: PositiveFloat = 0.01
     samples: Annotated[int, Field(ge=20, le=100000)] = 400

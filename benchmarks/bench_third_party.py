@@ -7,7 +7,7 @@ the Reference FMUs' StateSpace with stable matrices), in ``experiments/single_ho
 tracking error and the continuous closed loop's (python-control) as its bound, and their
 ratio. Full-length runs (the tests run 8 s).
 
-    python benchmarks/bench_third_party.py [--duration 180] [--workers 2] [--more] [--auto]
+    python benchmarks/bench_third_party.py [--duration 180] [--workers 2] [--more] [--auto] [--only NAME]
 
 ``--auto``: loop 1's controller is ``{fmu: pi_controller, gains: auto}``, designed for the
 plant; the table then gives the designed gains and their margins with the network's delay.
@@ -99,6 +99,7 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--more", action="store_true", help="also the corpus's other continuous plants")
     ap.add_argument("--auto", action="store_true", help="loop 1's PI designed for each plant (gains: auto)")
+    ap.add_argument("--only", default="", help="only the plants whose name contains this")
     args = ap.parse_args()
     if not SHARED.is_dir():
         sys.exit(f"{SHARED} not found: the third-party FMUs live beside the project")
@@ -106,6 +107,7 @@ def main() -> None:
     jobs = [(n, e, args.duration, args.auto) for n in names for e in ("single_hop.yaml", "single_hop_fixed.yaml")]
     if args.more and args.auto:
         jobs += [(n, "single_hop.yaml", args.duration, True) for n in DROP_IN]
+    jobs = [j for j in jobs if args.only in j[0]]
     print(f"{args.duration:g} s runs; error = the report's tracking_error (mean |r − y| after the first reference period), "
           f"bound = the continuous closed loop's")
     print("| FMU | experiment | interface | linear model (source) | margins (gain, phase) | gains: auto (Kp, Ki; margins with delay) "

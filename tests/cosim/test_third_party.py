@@ -533,3 +533,31 @@ def test_fixed_step_fmu_refuses_a_phase(fmus):
     with pytest.raises(ConfigError, match=r"loops\.0\.sampling\.phase: .*canHandleVariableCommunicationStepSize=false.*"
                                           r"use sampling.phase: aligned"):
         open_endpoint(loop, "plant", "loops.0.plant")
+
+
+@pytest.mark.parametrize("name, plant, lti, amplitude", [
+    ("pendulum", "fmu: {pendulum}, input: tau, output: theta", pendulum_lti(), 0.3),
+    ("motor", "fmu: {motor}, input: V, output: speed", motor_lti(), 1.0),
+    ("msd_me", "fmu: {msd_me}, input: F, output: position", msd_lti(), 0.5),
+])
+def test_gains_auto_fits_each_plant_without_hand_tuning(fmus, tmp_path, name, plant, lti, amplitude):
+    """The same experiment for a pendulum, a DC motor (whose hand-set PI needs gains 20× the
+    pendulum's) and an FMI 3 ME mass-spring-damper: ``gains: auto`` designs each one's PI
+    from its linear model, and each loop tracks within 1.5× of its continuous loop with those
+    gains (python-control-free closed form of the analytic model: the independent truth)."""
+    from cosim.run import run_experiment
+
+    fmu = _need(fmus, name)
+    text = experiment_yaml(plant.format(**{name: fmu}), kp=0, ki=0, period_ref=10, amplitude=amplitude, mac="maxweight",
+                           policy="adaptive", T=0.02, duration=20)
+    text = text.replace("controller: {fmu: lti, node: n2, parameters: {A: 0, B: 1, C: 0, D: 0}}",
+                        "controller: {fmu: pi_controller, node: n2, gains: auto}")
+    experiment, _ = parse_experiment(text)
+    report = run_experiment(experiment, tmp_path / "run", progress=False, plots=False)
+    d = report["models"]["loop1"]["controller"]
+    A, B, C, _ = lti
+    bound = _bound((A, d["sign"] * B, C, None), d, 10, amplitude)
+    err = report["loops"][0]["tracking_error"]
+    print(f"{name} gains: auto Kp {d['kp']:.4g} Ki {d['ki']:.4g}: tracking error {err:.4g} (bound {bound:.4g})")
+    assert d["phase_margin_deg"] >= 59.5 and d["gain_margin_db"] >= 5.9
+    assert err < bound

@@ -78,7 +78,7 @@ def load_models(experiment: Experiment, stack: ExitStack) -> list[tuple[tuple[FM
     for i, loop in enumerate(experiment.loops):
         models = []
         for role in ("plant", "controller"):
-            model, ep = open_endpoint(loop, role, f"loops.{i}.{role}")
+            model, ep = open_endpoint(loop, role, f"loops.{i}.{role}", experiment.duration)
             stack.callback(model.close)
             models.append((model, ep))
         check_stable(models[0][1], models[1][1], f"loops.{i}")

@@ -62,8 +62,12 @@ class FMUModel:
         tolerance: float | None = None,
         rollback: bool = False,
         step_size: float | None = None,
+        stop_time: float | None = None,
     ) -> None:
         path = Path(path)
+        # the run's end (FMI's stopTime): some exporters stop at their DefaultExperiment's
+        # stopTime unless told (20-sim: "Exceeded model finish time: 5 > 5")
+        self._stop_time = stop_time
         self.step_size = step_size  # co-simulation: each step(t, h) made of doSteps of this size (a fixed-step FMU)
         self.rollback = rollback  # states may be restored to before a step (the wave port's probe)
         self.label = label or path.stem
@@ -160,7 +164,7 @@ class FMUModel:
             if md.fmiVersion.startswith("2"):
                 self._slave = fmi2_class(guid=md.guid, unzipDirectory=self._tmpdir, modelIdentifier=identifier, instanceName=self.label)
                 self._instantiate2()
-                self._slave.setupExperiment(tolerance=self._tolerance, startTime=0.0)
+                self._slave.setupExperiment(tolerance=self._tolerance, startTime=0.0, stopTime=self._stop_time)
             else:
                 self._slave = fmi3_class(guid=md.guid, unzipDirectory=self._tmpdir, modelIdentifier=identifier, instanceName=self.label)
                 self._slave.instantiate(logMessage=self._log_fmi3)
@@ -188,12 +192,12 @@ class FMUModel:
 
     def _enter_initialization(self, md) -> None:
         """Initialization mode as the standard sets it up: start time 0, the exporter's
-        default tolerance where it gives one (FMI 3 takes them here, FMI 2 in
-        setupExperiment); no stop time, since a last sampling step may end past the run."""
+        default tolerance where it gives one and the run's stop time where it is known (FMI 3
+        takes them here, FMI 2 in setupExperiment)."""
         if md.fmiVersion.startswith("2"):
             self._slave.enterInitializationMode()
         else:
-            self._slave.enterInitializationMode(tolerance=self._tolerance, startTime=0.0)
+            self._slave.enterInitializationMode(tolerance=self._tolerance, startTime=0.0, stopTime=self._stop_time)
 
     def _instantiate2(self) -> None:
         # Our own logger, without fmpy's addLoggerProxy: the proxy has one process-wide

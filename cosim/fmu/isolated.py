@@ -55,6 +55,7 @@ class IsolatedFMU:
         kind: str = "auto",
         rollback: bool = False,
         step_size: float | None = None,
+        stop_time: float | None = None,
     ) -> None:
         from cosim.fmu.description import read_fmu
 
@@ -71,7 +72,7 @@ class IsolatedFMU:
             args = dict(path=str(path.resolve()), inputs=list(inputs), outputs=list(outputs),
                         start_values=start_values or {}, label=self.label, where=where,
                         input_scale=input_scale, output_scale=output_scale, rtol=rtol, kind=kind, rollback=rollback,
-                        step_size=step_size)
+                        step_size=step_size, stop_time=stop_time)
             self._send_message(args)
             info = self._receive_message("instantiation", None)
             self.fmi_version, self.kind = info["fmi_version"], info["kind"]

@@ -470,13 +470,15 @@ def _stamps(loop) -> tuple:
 _LOOPS: dict[tuple, tuple[ResolvedEndpoint, ResolvedEndpoint]] = {}
 
 
-def open_endpoint(loop, role: str, where: str):
+def open_endpoint(loop, role: str, where: str, duration: float | None = None):
     """Load one end of a loop (resolved by :func:`resolve_loop`): (FMUModel, ResolvedEndpoint)
     — an :class:`cosim.fmu.isolated.IsolatedFMU` (same interface) when the endpoint says
     ``isolate``. ``where`` is the endpoint's field path (``loops.0.plant``).
 
     The model's outputs are (output, states...) with wave variables on, (output) otherwise;
     its inputs (input[, disturbance]). What :func:`cosim.run.load_models` does per endpoint.
+    ``duration``: the run's, told the FMU as its stop time — with room for the last sampling
+    step, which may end past the run by up to the longest period.
     """
     from cosim.fmu.instance import FMUModel
 
@@ -492,7 +494,8 @@ def open_endpoint(loop, role: str, where: str):
         from cosim.fmu.isolated import IsolatedFMU as FMUModel  # noqa: F811
     model = FMUModel(ep.path, inputs, outputs, ep.start_values, label=f"{loop.name}.{role}", where=where,
                      input_scale=ep.input_scale * ep.sign, output_scale=ep.output_scale, rollback=ep.probe, kind=ep.interface,
-                     step_size=ep.grid if loop.sampling.phase not in ("aligned", 0, 0.0) else None)
+                     step_size=ep.grid if loop.sampling.phase not in ("aligned", 0, 0.0) else None,
+                     stop_time=None if duration is None else duration + 2 * max(loop.sampling.period, loop.sampling.max_period))
     return model, ep
 
 

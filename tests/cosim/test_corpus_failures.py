@@ -95,3 +95,16 @@ def test_builtin_lti_with_x0_runs_its_sine_about_c_x0(tmp_path):
             rs = [json.loads(m.data)["r"] for _, ch, m in make_reader(f).iter_messages() if ch.topic.startswith("/loop")
                   and "r" in json.loads(m.data)]
         assert rs and abs(sum(rs) / len(rs) - offset) < 0.15 and max(rs) == pytest.approx(offset + 1.0, abs=0.05)
+
+
+@needs_corpus
+def test_a_plant_is_told_the_runs_stop_time(tmp_path):
+    """20-sim's Body_Block stops at its DefaultExperiment's 5 s ("Exceeded model finish time:
+    5 > 5") unless setupExperiment gives it the run's stop time; told it, it runs 8 s. Its
+    encoder counts whole steps: identified at ±0.1 (at ±0.001 it does not move)."""
+    plant = {"fmu": str(SHARED / "more/20sim_unknown_cs_Body_Block.fmu"), "input": "servo_left_input",
+             "output": "encoder_left_output", "linearization": {"amplitude": 0.1}}
+    rc, lines = cosim_run(tmp_path, plant, duration=8)
+    assert rc == 0, lines
+    report = json.loads((tmp_path / "run" / "report.json").read_text())
+    assert report["status"] == "completed" and report["models"]["loop1"]["plant"]["response"] == "observer"

@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from cosim.federates.loop import LoopRecord
+from cosim.output.plots import MANY_LOOPS, WORST_COLOURS
 
 if TYPE_CHECKING:
     from cosim.output.plots import Timelines
@@ -150,6 +151,17 @@ def event_summary(events: list[dict], flows: list[dict], records: list[LoopRecor
     return out
 
 
+def worst_loops(loops: list[dict], k: int) -> list[dict]:
+    """The k loops of ``report["loops"]`` with the largest tracking error (none known: last)."""
+    known = [lp for lp in loops if lp["tracking_error"] is not None]
+    return (sorted(known, key=lambda lp: -lp["tracking_error"]) + [lp for lp in loops if lp["tracking_error"] is None])[:k]
+
+
+def mean_sampling_time(report: dict, loop: dict) -> float | None:
+    """Simulated time per sample of the loop [s]."""
+    return report["simulated"] / loop["samples"] if loop["samples"] and report["simulated"] else None
+
+
 def _fmt(x: Any, spec: str = ".4g") -> str:
     return "–" if x is None else format(x, spec)
 
@@ -163,9 +175,18 @@ def report_markdown(report: dict[str, Any]) -> str:
         f"Seed {report['seed']}, {report['simulated']:.6g} s of {report['duration']:.6g} s simulated, "
         f"network `{net['kind']}`, channel utilization {_fmt(net['utilization'], '.1%')}.",
         "",
-        "| loop | tracking error | sampling time [s] | delay [s] | loss | samples |",
-        "|---|---:|---:|---:|---:|---:|",
     ]
+    if len(report["loops"]) > MANY_LOOPS and all(lp["tracking_error"] is None for lp in report["loops"]):
+        lines += ["No tracking error: the run ended within its first reference period.", ""]
+    elif len(report["loops"]) > MANY_LOOPS:  # the loops the figures draw out
+        lines += [f"Worst {len(WORST_COLOURS)} of {len(report['loops'])} loops by tracking error:", "",
+                  "| loop | tracking error | mean T [s] | sampling time [s] |", "|---|---:|---:|---:|"]
+        for lp in worst_loops(report["loops"], len(WORST_COLOURS)):
+            lines.append(f"| {lp['name']} | {_fmt(lp['tracking_error'])} | {_fmt(mean_sampling_time(report, lp))} | "
+                         f"{_fmt(lp['sampling_time'])} |")
+        lines += ["", "Mean T: simulated time per sample; sampling time: the median over the second half.", ""]
+    lines += ["| loop | tracking error | sampling time [s] | delay [s] | loss | samples |",
+              "|---|---:|---:|---:|---:|---:|"]
     for lp in report["loops"]:
         lines.append(f"| {lp['name']} | {_fmt(lp['tracking_error'])} | {_fmt(lp['sampling_time'])} | "
                      f"{_fmt(lp['delay'])} | {_fmt(lp['loss'], '.2%')} | {lp['samples']} |")

@@ -87,8 +87,8 @@ def plot_utility(experiment, path, periods=None) -> None:
         marks = periods if periods is not None else [experiment.loops[i].sampling.period]
         marks = [T for T in marks if u.z_min <= u.rate(T) <= u.z_max]
         ax.plot([1 / T for T in marks], [u.U(u.rate(T)) for T in marks], "o", color=line.get_color())
-    ax.set(xscale="log", xlabel="sampling rate 1/T [Hz]", ylabel="U = RMS continuous / RMS discrete",
-           title="Utility function (eq. 13)")
+    ax.set(xscale="log", xlabel="sampling rate 1/T [Hz]", ylabel="U",
+           title="Utility U(1/T) = RMS continuous / RMS discrete(T), the paper's eq. 13")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
     fig.savefig(path, dpi=120)

@@ -316,9 +316,7 @@ def _name_rows(ax, rows: list[tuple[int, str, str]], n: int) -> None:
 def _cmap(name: str):
     import matplotlib
 
-    cmap = matplotlib.colormaps[name].copy()
-    cmap.set_bad("white")  # a bin without samples
-    return cmap
+    return matplotlib.colormaps[name].with_extremes(bad="white")  # white: a bin without samples
 
 
 def _tracking_error(plt, records, series, out: Path, events: list[dict] = ()) -> None:

@@ -102,20 +102,23 @@ def error_bin(end: float, P: float) -> float:
 
 
 def _binned(t: np.ndarray, v: np.ndarray, edges: np.ndarray) -> np.ndarray:
-    """Mean of v over the samples in each bin of ``edges`` (NaN: none)."""
+    """Mean of v over the samples in each bin of ``edges``; in a bin without samples, the last
+    sample's value, held (as the tracking error holds y over each step; NaN: none yet)."""
     n = len(edges) - 1
     idx = np.clip(np.searchsorted(edges, t, side="right") - 1, 0, n - 1)
     sums, counts = np.bincount(idx, v, n), np.bincount(idx, None, n)
+    last = np.searchsorted(t, edges[:-1], side="right") - 1
+    held = np.where(last >= 0, np.asarray(v)[np.maximum(last, 0)] if len(v) else np.nan, np.nan)
     with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(counts > 0, sums / counts, np.nan)
+        return np.where(counts > 0, sums / counts, held)
 
 
 def summary_edges(end: float, series) -> np.ndarray:
-    """Time bins of the many-loop summaries: at most 300, each wide enough for two samples of
-    the slowest loop (no empty cells)."""
+    """Time bins of the many-loop summaries: a round width, at most some 300 bins, each wide
+    enough for two samples of the slowest loop."""
     steps = [float(np.median(np.diff(t))) for t, *_ in series if len(t) > 1]
-    width = max(end / 300, 2 * max(steps, default=0.0))
-    return np.linspace(0.0, end, max(1, int(np.ceil(end / width - 1e-9))) + 1)
+    width = float(_nice(max(end / 300, 2 * max(steps, default=0.0))))
+    return width * np.arange(max(1, int(np.ceil(end / width - 1e-9))) + 1)
 
 
 def percentiles(rows: np.ndarray) -> np.ndarray:
@@ -279,10 +282,11 @@ def _outputs_many(plt, records, series, out: Path, end: float, P: float, burst, 
     stride = max(1, -(-n // 20))
     ticks = list(range(0, n, stride))
     ax.set_yticks(ticks, [records[i].name for i in ticks], fontsize=7)
+    ax.set_xlim(0, end)
     ax.set_ylabel("loop")
     index = {rec.name: i for i, rec in enumerate(records)}
     _name_rows(ax, [(index[rec.name], rec.name, colour) for rec, colour, _ in worst], n)
-    ax.set_title(f"|r − y| of each of the {n} loops, mean per {edges[1] - edges[0]:.3g} s (worst loops named "
+    ax.set_title(f"|r − y| of each of the {n} loops, mean per {edges[1] - edges[0]:g} s (worst loops named "
                  "on the right)", fontsize=9)
     mark_events([ax], events)
     bar = fig.colorbar(im, ax=ax, extend="max" if finite.size and finite.max() > top else "neither", pad=0.01)
@@ -341,7 +345,7 @@ def _tracking_error_many(plt, series, out: Path, worst, edges, events) -> None:
         ax.plot(mid, _binned(np.asarray(rec.t), np.abs(np.asarray(rec.r) - np.asarray(rec.y)), edges), color=colour,
                 lw=0.9, label=rec.name)
     ax.set_xlabel("time [s]")
-    ax.set_ylabel(f"|r − y|, mean per {edges[1] - edges[0]:.3g} s")
+    ax.set_ylabel(f"|r − y|, mean per {edges[1] - edges[0]:g} s")
     ax.set_title("Tracking error |r − y|: spread over the loops, and the worst loops")
     ax.set_ylim(bottom=0.0)
     _legend_right(ax)
@@ -380,7 +384,10 @@ def _labeller():
     return once
 
 
-def _sampling_title(adaptation) -> str:
+def _sampling_title(adaptation, many: bool = False) -> str:
+    if many:
+        return "Sampling time T_h: spread over the loops, and the worst loops" + (
+            "\nwith their delay requirements D_h and T_h at the model's optimum of W" if adaptation else "")
     return "Sampling time T_h" + (", delay requirement D_h and T_h at the model's optimum of W" if adaptation else "")
 
 
@@ -415,7 +422,7 @@ def _sampling_time_many(plt, series, out: Path, adaptation: dict | None, history
         _adaptation_lines(ax, rec.name, colour, adaptation, history, once)
     ax.set_xlabel("time [s]")
     ax.set_ylabel("[s]")
-    ax.set_title(_sampling_title(adaptation) + ": spread over the loops, and the worst loops", fontsize=10)
+    ax.set_title(_sampling_title(adaptation, many=True), fontsize=10)
     _legend_right(ax, last=(D_LABEL, "final " + D_LABEL, W_LABEL))
     mark_events([ax], events)
     fig.savefig(out / "sampling_time.png", dpi=DPI)

@@ -174,3 +174,13 @@ def test_report_md_lists_the_worst_loops_of_a_many_loop_run(tmp_path):
     assert all(f"| {report['simulated'] / lp['samples']:.4g} |" in row for row, lp in zip(table, expected))
     for png in PLOTS:
         assert Image.open(tmp_path / png).size[1] <= 2000
+
+
+def test_summary_bins_are_round_and_hold_a_slow_loops_last_sample():
+    fast, slow = np.arange(0.0, 10.0, 0.1), np.arange(0.0, 10.0, 0.5)
+    edges = plots.summary_edges(10.0, [(fast,), (slow,)])
+    assert edges[1] == 1.0 and edges[-1] >= 10.0  # two samples of the slower loop: 1 s
+    edges = np.arange(0.0, 10.01, 0.2)
+    means = plots._binned(slow, slow * 2, edges)
+    assert not np.isnan(means).any()
+    assert means[1] == 0.0 and means[3] == 1.0  # 0.2–0.4 s and 0.6–0.8 s: no sample, the last one held

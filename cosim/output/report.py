@@ -19,15 +19,12 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from cosim.federates.loop import LoopRecord
-from cosim.output.plots import MANY_LOOPS, WORST_COLOURS
-
-if TYPE_CHECKING:
-    from cosim.output.plots import Timelines
+from cosim.output.plots import MANY_LOOPS, WORST_COLOURS, Timelines, write_plots
 
 
 def _num(x: float | None, digits: int = 10) -> float | None:
@@ -229,13 +226,11 @@ def report_markdown(report: dict[str, Any]) -> str:
 
 
 def write_report(report: dict[str, Any], records: list[LoopRecord], out: Path, plots: bool = True,
-                 burst: tuple[float, float] | None = None, timelines: "Timelines | None" = None) -> None:
+                 burst: tuple[float, float] | None = None, timelines: Timelines | None = None) -> None:
     """report.json, report.md and (``plots``) the figures (:mod:`cosim.output.plots`);
     ``burst``: (start, duration) of the first disturbance burst, for outputs.png's windows;
     ``timelines``: the network's windows and the adaptation's D_h over time."""
     (out / "report.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
     (out / "report.md").write_text(report_markdown(report), encoding="utf-8")
     if plots and any(rec.t for rec in records):
-        from cosim.output.plots import write_plots
-
         write_plots(records, out, report, burst=burst, timelines=timelines)

@@ -19,14 +19,12 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from cosim.federates.loop import LoopRecord
-
-if TYPE_CHECKING:
-    from cosim.output.plots import Timelines
+from cosim.output.plots import MANY_LOOPS, WORST_COLOURS, Timelines, write_plots
 
 
 def _num(x: float | None, digits: int = 10) -> float | None:
@@ -150,6 +148,17 @@ def event_summary(events: list[dict], flows: list[dict], records: list[LoopRecor
     return out
 
 
+def worst_loops(loops: list[dict], k: int) -> list[dict]:
+    """The k loops of ``report["loops"]`` with the largest tracking error (none known: last)."""
+    known = [lp for lp in loops if lp["tracking_error"] is not None]
+    return (sorted(known, key=lambda lp: -lp["tracking_error"]) + [lp for lp in loops if lp["tracking_error"] is None])[:k]
+
+
+def mean_sampling_time(report: dict, loop: dict) -> float | None:
+    """Simulated time per sample of the loop [s]."""
+    return report["simulated"] / loop["samples"] if loop["samples"] and report["simulated"] else None
+
+
 def _fmt(x: Any, spec: str = ".4g") -> str:
     return "–" if x is None else format(x, spec)
 
@@ -163,9 +172,18 @@ def report_markdown(report: dict[str, Any]) -> str:
         f"Seed {report['seed']}, {report['simulated']:.6g} s of {report['duration']:.6g} s simulated, "
         f"network `{net['kind']}`, channel utilization {_fmt(net['utilization'], '.1%')}.",
         "",
-        "| loop | tracking error | sampling time [s] | delay [s] | loss | samples |",
-        "|---|---:|---:|---:|---:|---:|",
     ]
+    if len(report["loops"]) > MANY_LOOPS and all(lp["tracking_error"] is None for lp in report["loops"]):
+        lines += ["No tracking error: the run ended within its first reference period.", ""]
+    elif len(report["loops"]) > MANY_LOOPS:  # the loops the figures draw out
+        lines += [f"Worst {len(WORST_COLOURS)} of {len(report['loops'])} loops by tracking error:", "",
+                  "| loop | tracking error | mean T [s] | sampling time [s] |", "|---|---:|---:|---:|"]
+        for lp in worst_loops(report["loops"], len(WORST_COLOURS)):
+            lines.append(f"| {lp['name']} | {_fmt(lp['tracking_error'])} | {_fmt(mean_sampling_time(report, lp))} | "
+                         f"{_fmt(lp['sampling_time'])} |")
+        lines += ["", "Mean T: simulated time per sample; sampling time: the median over the second half.", ""]
+    lines += ["| loop | tracking error | sampling time [s] | delay [s] | loss | samples |",
+              "|---|---:|---:|---:|---:|---:|"]
     for lp in report["loops"]:
         lines.append(f"| {lp['name']} | {_fmt(lp['tracking_error'])} | {_fmt(lp['sampling_time'])} | "
                      f"{_fmt(lp['delay'])} | {_fmt(lp['loss'], '.2%')} | {lp['samples']} |")
@@ -208,13 +226,11 @@ def report_markdown(report: dict[str, Any]) -> str:
 
 
 def write_report(report: dict[str, Any], records: list[LoopRecord], out: Path, plots: bool = True,
-                 burst: tuple[float, float] | None = None, timelines: "Timelines | None" = None) -> None:
+                 burst: tuple[float, float] | None = None, timelines: Timelines | None = None) -> None:
     """report.json, report.md and (``plots``) the figures (:mod:`cosim.output.plots`);
     ``burst``: (start, duration) of the first disturbance burst, for outputs.png's windows;
     ``timelines``: the network's windows and the adaptation's D_h over time."""
     (out / "report.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
     (out / "report.md").write_text(report_markdown(report), encoding="utf-8")
     if plots and any(rec.t for rec in records):
-        from cosim.output.plots import write_plots
-
         write_plots(records, out, report, burst=burst, timelines=timelines)

@@ -34,6 +34,11 @@ class Strict(BaseModel):
 class Reference(Strict):
     """r(t) = offset + amplitude·sin(2π t / period), or per sample r[k] = … sin(2π k / samples).
 
+    ``kind``: the reference's shape (a sine). ``period`` [s]: the sine's period in time.
+    ``amplitude``: its amplitude, in the plant output's unit. ``offset``: a constant added to
+    it. ``form``: ``time`` (r a function of t) or ``per_sample`` (r a function of the sample
+    index k, ``samples`` samples per period, as the paper writes it).
+
     ``about``: what the sine is around, besides ``offset`` — each loop's plant output at its
     operating point (``operating_point``: y_op of a linearized FMU, C x0 of a built-in model)
     or ``zero``.
@@ -52,7 +57,10 @@ class Reference(Strict):
 
 
 class Bursts(Strict):
-    """The disturbance is on during [start + k·every, start + k·every + duration)."""
+    """The disturbance is on during [start + k·every, start + k·every + duration).
+
+    ``every`` [s]: the bursts' period. ``duration`` [s]: each burst's length. ``start`` [s]:
+    the first burst's start."""
 
     every: PositiveFloat = 15.0
     duration: PositiveFloat = 1.0
@@ -66,7 +74,11 @@ class Bursts(Strict):
 
 
 class Disturbance(Strict):
-    """White noise of power spectral density ``psd`` on the plant's disturbance input."""
+    """White noise of power spectral density ``psd`` on the plant's disturbance input.
+
+    ``input``: the FMU variable the noise enters (a third-party plant; the built-in models
+    have one). ``bursts``: the noise is on only in bursts (absent: all the time).
+    """
 
     psd: NonNegativeFloat
     input: str | None = None
@@ -74,7 +86,11 @@ class Disturbance(Strict):
 
 
 class UtilityTable(Strict):
-    """A user-supplied utility U at sampling times T (instead of the model's eq. 13)."""
+    """A user-supplied utility U at sampling times T (instead of the model's eq. 13).
+
+    ``periods`` [s]: the sampling times; ``values``: U at each, in (0, 1]; fitted as
+    U = 1 − c·T^p.
+    """
 
     periods: Annotated[list[PositiveFloat], Field(min_length=2)]
     values: Annotated[list[Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)]], Field(min_length=2)]
@@ -118,6 +134,11 @@ class Linearization(Strict):
 
 class Endpoint(Strict):
     """A plant or a controller: a built-in model name or a path to an ``.fmu``.
+
+    ``fmu``: ``robot_joint``, ``pi_controller``, ``lti`` (the built-in models) or a path to an
+    FMU file, relative to the experiment file. ``fmi``: the FMI version of a built-in model's
+    FMU (2 or 3). ``node``: the network node it sits on (packet networks). ``disturbance``:
+    the plant's disturbance (plants only).
 
     For a third-party FMU: ``input``/``output`` name its variables (``cosim inspect``),
     ``parameters`` set start values, ``input_scale``/``output_scale`` convert between the
@@ -179,6 +200,10 @@ class Sampling(Strict):
     [min_period, max_period]. ``phase`` offsets the loop's instants (first at t = 0, then
     φ + k·T): ``aligned`` (φ = 0, all loops sample together), ``random`` (φ uniform in
     [0, period) from the seed, as independent clocks) or φ in seconds.
+
+    ``policy``: ``fixed`` or ``adaptive``. ``period`` [s]: T_h, or where an adaptive loop
+    starts. ``delay_requirement``: D_h [s], or ``optimal``. ``min_period`` [s] and
+    ``max_period`` [s]: the bounds of an adaptive T_h.
     """
 
     policy: Literal["fixed", "adaptive"] = "fixed"
@@ -200,6 +225,8 @@ class Sampling(Strict):
 class Wave(Strict):
     """Wave-variable transform on both sides of the network (paper Fig. 3).
 
+    ``enabled``: the transform on (the passivity framework) or off (the samples cross as they are).
+
     ``b`` is the wave impedance; ``auto`` takes the controller's IPESH feedthrough D_d at
     the initial sampling time, which makes the controller side reflectionless.
     ``fill`` is what a side uses when no new wave arrived: ``zero`` (passive, the
@@ -214,7 +241,12 @@ class Wave(Strict):
 
 class Loop(Strict):
     """One loop; ``utility`` (a table of U at sampling times) replaces the utility function
-    the adaptive policy would compute from the models (eq. 13)."""
+    the adaptive policy would compute from the models (eq. 13).
+
+    ``name``: the loop's name, one path component (its flows are ``<name>/sensor`` and
+    ``<name>/control``). ``plant`` and ``controller``: the two endpoints. ``sampling``: how
+    T_h is chosen. ``wave``: the wave-variable transform.
+    """
 
     name: Name
     plant: Endpoint
@@ -232,18 +264,24 @@ class Loop(Strict):
 
 
 class NetworkBase(Strict):
+    """``capacity`` [bit/s]: the channel's data rate. ``packet_size`` [bytes]: the payload of
+    one sample's packet (the utilization is payload over capacity)."""
+
     capacity: PositiveFloat = 2e6
     packet_size: Annotated[int, Field(gt=0, le=65535)] = 260  # bytes
 
 
 class IdealNetwork(NetworkBase):
-    """No delay, no loss: isolates the discretization error."""
+    """No delay, no loss: isolates the discretization error. ``kind``: ``ideal``."""
 
     kind: Literal["ideal"]
 
 
 class FixedNetwork(NetworkBase):
-    """Constant delay and independent (Bernoulli) loss per packet."""
+    """Constant delay and independent (Bernoulli) loss per packet.
+
+    ``kind``: ``fixed``. ``delay`` [s]: every packet's delay. ``loss``: the probability that
+    a packet is lost."""
 
     kind: Literal["fixed"]
     delay: NonNegativeFloat = 0.0
@@ -251,24 +289,34 @@ class FixedNetwork(NetworkBase):
 
 
 class LineTopology(Strict):
+    """``n`` nodes on a line, ``spacing`` [m] apart."""
+
     n: Annotated[int, Field(ge=2)]
     spacing: PositiveFloat
 
 
 class GridTopology(Strict):
+    """``rows`` × ``cols`` nodes, ``spacing`` [m] apart; n1 top left, numbered row by row."""
+
     rows: Annotated[int, Field(ge=1)]
     cols: Annotated[int, Field(ge=1)]
     spacing: PositiveFloat
 
 
 class RandomTopology(Strict):
+    """``n`` nodes placed uniformly in a square of side ``area`` [m] (or a rectangle
+    [width, height]), drawn from ``seed``."""
+
     n: Annotated[int, Field(ge=2)]
     area: Union[PositiveFloat, tuple[PositiveFloat, PositiveFloat]]
     seed: Annotated[int, Field(ge=0)] = 0
 
 
 class Topology(Strict):
-    """Node positions [m]: explicit ``nodes`` or one generator (``line``, ``grid``, ``random``)."""
+    """Node positions [m]: explicit ``nodes`` or one generator (``line``, ``grid``, ``random``).
+
+    ``nodes``: {name: [x, y]} [m].
+    """
 
     nodes: Annotated[dict[Name, tuple[FiniteFloat, FiniteFloat]], Field(min_length=2)] | None = None
     line: LineTopology | None = None
@@ -284,7 +332,13 @@ class Topology(Strict):
 
 
 class Loss(Strict):
-    """Loss per transmission attempt: ``bernoulli`` (p) or ``gilbert_elliott`` bursts."""
+    """Loss per transmission attempt: ``bernoulli`` (p) or ``gilbert_elliott`` bursts.
+
+    ``model``: ``none``, ``bernoulli`` or ``gilbert_elliott``. ``p``: the Bernoulli loss
+    probability. ``p_gb`` and ``p_bg``: the Gilbert–Elliott chain's probabilities of going
+    from good to bad and back, per attempt. ``loss_good`` and ``loss_bad``: the loss
+    probability in each state.
+    """
 
     model: Literal["none", "bernoulli", "gilbert_elliott"] = "none"
     p: Probability = 0.0
@@ -310,6 +364,10 @@ class DCFOptions(Strict):
     reception decodes it through an equal-power interferer), and EIFS follows only a frame
     whose preamble a node detected (not frames that collide from their start, nor those
     from beyond the transmission range: energy only, as on ns-3).
+
+    ``cw_min`` and ``cw_max``: the contention window's bounds, in slots. ``short_retry_limit``
+    and ``long_retry_limit``: the attempts of a frame below and above ``rts_threshold``.
+    ``basic_rate`` [bit/s]: the rate of the PLCP header, ACK, RTS and CTS.
     """
 
     cw_min: Annotated[int, Field(ge=1, le=1023)] = 31
@@ -332,7 +390,8 @@ class DCFOptions(Strict):
 class MaxWeightOptions(Strict):
     """``weights``: what the slot schedule maximises — the links' backlogs, their congestion
     prices ν_l (eq. 31), or ``auto``: the prices when a loop adapts its sampling (the full
-    scheme), the backlogs otherwise."""
+    scheme), the backlogs otherwise. ``retry_limit``: the DATA attempts a packet gets in its
+    slots before it is dropped."""
 
     weights: Literal["auto", "backlog", "price"] = "auto"
     retry_limit: Annotated[int, Field(ge=0, le=255)] = 7
@@ -388,6 +447,13 @@ class PacketNetwork(NetworkBase):
     ``capacity`` is the channel's data rate [bit/s]; ``tx_range`` and ``cs_range`` (the
     interference / carrier-sense range) are in metres. ``routes`` overrides the shortest
     path of a flow (``<loop>/sensor`` plant→controller, ``<loop>/control`` back) by its nodes.
+
+    ``kind``: ``packet``. ``mac``: ``dcf`` (IEEE 802.11 DCF, CSMA/CA) or ``maxweight``
+    (slotted max-weight scheduling over the conflict graph). ``topology``: where the nodes
+    are. ``queue_limit``: packets per link interface queue (drop-tail). ``loss``: the loss
+    of every transmission attempt. ``dcf`` and ``maxweight``: the options of each MAC.
+    ``events``: the network's timeline of changes (nodes down, up, moved, loss bursts,
+    rate changes).
     """
 
     kind: Literal["packet"]
@@ -444,7 +510,11 @@ PACKET_LEVEL = ("packet", "ns3")  # the kinds with a topology, routes and a MAC:
 
 
 class Trace(Strict):
-    """What goes to ``trace.mcap``: nothing, the loops' signals, or also every packet."""
+    """What goes to ``trace.mcap``: nothing, the loops' signals, or also every packet.
+
+    ``level``: ``off``, ``signals`` (every loop's samples, the adaptation, the network's
+    windows and counters) or ``packets`` (also every packet event: needed by
+    ``--network-from``)."""
 
     level: Literal["off", "signals", "packets"] = "signals"
 
@@ -510,6 +580,16 @@ class Adaptation(Strict):
 
 
 class Experiment(Strict):
+    """An experiment: loops over a network, for a simulated duration.
+
+    ``name``: one path component (the default output folder is ``runs/<name>``).
+    ``duration`` [s]: simulated time. ``seed``: drives every random stream (loss, backoff,
+    noise, random phases). ``reference``: the loops' reference signal. ``loops``: the
+    plant–controller pairs. ``network``: what carries their packets, by ``kind``.
+    ``trace``: what goes to ``trace.mcap``. ``adaptation``: the cross-layer algorithm's
+    parameters (adaptive loops).
+    """
+
     name: Name
     duration: PositiveFloat
     seed: Annotated[int, Field(ge=0)] = 0

@@ -27,6 +27,9 @@ class _Strict(BaseModel):
 
 
 class Plot(_Strict):
+    """``x``: the swept path on the plot's x axis. ``y``: the metric plotted (mean over the
+    loops)."""
+
     x: str
     y: Literal[METRICS] = "tracking_error"
 
@@ -35,6 +38,15 @@ Overrides = dict[Annotated[str, Field(min_length=1)], Any]
 
 
 class SweepFile(_Strict):
+    """A sweep: one experiment run over overrides and seeds, each variant in its own process.
+
+    ``base``: the experiment file, relative to the sweep file. ``name``: the default output
+    folder is ``sweeps/<name>``. ``set``: {path: value} applied to every variant. ``grid``:
+    {path: [values]}, the cartesian product. ``variants``: a list of {path: value}, crossed
+    with the grid. ``seeds``: crossed with the rest. ``plot``: what ``sweep.png`` shows.
+    A path is a ``--set`` path; ``loops.*.`` is every loop.
+    """
+
     base: str
     name: Annotated[str, Field(min_length=1)] | None = None
     set: Overrides = Field(default_factory=dict)

@@ -1,6 +1,6 @@
 """The online cross-layer algorithm from different starts: where it settles, how fast, what it loses.
 
-Issue 13's figures, full length (the tests run the same on shortened runs): the single hop
+The figures of docs/science/findings.md, full length (the tests run the same on shortened runs): the single hop
 (``experiments/single_hop.yaml``) over DCF and max-weight from five starts — the model's
 prices, cold from T0 = 50 ms and from T0 = 5 ms, the model's prices × 0.25 and × 4 — and the
 grid (``experiments/paper/grid_optimal.yaml``, DCF) cold from T0 = 50 ms. Per loop: the final

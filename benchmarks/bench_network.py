@@ -1,4 +1,4 @@
-"""Delivered packets per wall-clock second of the packet network alone (issue 3).
+"""Delivered packets per wall-clock second of the packet network alone (goal: 30,000 on the single hop).
 
 Scenarios (the experiments' topologies, every loop as two flows): the single-hop network
 saturated (each of the 6 flows offered twice what DCF can carry) and the 3×4 grid at a

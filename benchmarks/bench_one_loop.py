@@ -2,7 +2,7 @@
 
 Reports the median wall time of the simulation (all federates, RTI and trace writing;
 FMU loading and the report excluded) over several runs, and µs per loop sampling instant.
-Goal (issue 2): ≤ 30 µs per sampling instant on the project's 2-core machine.
+Goal: ≤ 30 µs per sampling instant on the project's 2-core machine.
 
     python benchmarks/bench_one_loop.py [--runs 5] [--wave both|on|off] [--profile]
 """

@@ -1,6 +1,6 @@
-"""Plants exported by real tools as loop 1's plant: the README's third-party table.
+"""Plants exported by real tools as loop 1's plant: the table of docs/science/validation.md.
 
-For each FMU of ``../shared/fmus`` in the README's table (OpenModelica, Dymola FMI 2 and 3,
+For each FMU of ``../shared/fmus`` in that table (OpenModelica, Dymola FMI 2 and 3,
 the Reference FMUs' StateSpace with stable matrices), in ``experiments/single_hop.yaml``
 (adaptive, packet network, wave variables) and ``experiments/single_hop_fixed.yaml``
 (fixed T, constant delay): the linear model found, the continuous loop's margins, the run's

@@ -1,4 +1,4 @@
-"""Ours, whole process, against ns-3 simulating the same network traffic alone (issue 18).
+"""Ours, whole process, against ns-3 simulating the same network traffic alone (goal: ns-3 ≥ 4× slower).
 
 For each experiment (the paper's single hop over DCF, and its grid): ``cosim run`` as a user
 runs it — three FMU loops, adaptive sampling, the MCAP trace, the plots — timed as a whole

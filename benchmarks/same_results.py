@@ -1,6 +1,6 @@
 """Do two versions of the code give the same results? Run experiments on a git revision and on
 the working tree, and compare report.json byte for byte and every trace message (channel,
-log time, payload) of trace.mcap. For speed work (issue 18): a step is kept only if nothing
+log time, payload) of trace.mcap. For speed work: a step is kept only if nothing
 of the results changed.
 
     .venv/bin/python benchmarks/same_results.py [--rev HEAD] [--duration 60] [EXPERIMENT[:OVERRIDE,...] ...]

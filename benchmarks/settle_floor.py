@@ -1,4 +1,4 @@
-"""Can the paper's grid hold its sampling times still at all? The settling floor of issue 17.
+"""Can the paper's grid hold its sampling times still at all? The settling floor of the DCF grid.
 
 "Settles again within 30 s" (report.json ``events[].loops[].settled_after``) asks every
 loop's T_h to stay within ±5 % of where it ends up for the rest of the interval. This runs

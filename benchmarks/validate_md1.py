@@ -1,4 +1,4 @@
-"""M/D/1 check of the network at loads 0.3, 0.6, 0.9 (issue 3), with long runs.
+"""M/D/1 check of the network at loads 0.3, 0.6, 0.9, with long runs.
 
 One link, max-weight MAC (an idle network starts a slot at the first arrival, so the link
 is a work-conserving deterministic server), Poisson arrivals, 260-byte packets. The mean

@@ -299,7 +299,7 @@ class PaperReport:
 
 def paper_report(run_dirs: list[str | Path], out: str | Path = "paper_report") -> PaperReport:
     """Tables and figures of ``run_dirs`` into ``out``. Bad input raises CosimError before
-    ``out`` is touched; files of ``out`` other than the ones written here are left alone."""
+    ``out`` is touched; files of ``out`` other than the ones written here stay as they are."""
     if not run_dirs:
         raise CosimError("no run directory given")
     runs = [load_run(p) for p in run_dirs]  # every report first: one bad directory, nothing written

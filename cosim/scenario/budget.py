@@ -8,7 +8,7 @@ experiment beyond :data:`MAX_WALL`, :data:`MAX_MEMORY` or :data:`MAX_TRACE` with
 anyway). The loader calls it (:func:`cosim.scenario.loading.parse_experiment`), so ``cosim run``,
 ``cosim network`` and every sweep variant are checked before anything is loaded or written.
 
-The costs are the project's measured ones (README "Performance" and "Scale", 2-core
+The costs are the project's measured ones (docs/performance.md, "Scale", 2-core
 machine): ≈ 28 µs per sampling instant of one loop over the ideal network (two FMU steps,
 wave blocks, RTI, trace), ≈ 50–80 µs per packet and hop on the packet network, ≈ 40 ms and
 ≈ 1 MB per loop to set up (two FMU instances, IPESH models), ≈ 125 MB and ≈ 0.5 s for the

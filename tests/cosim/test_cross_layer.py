@@ -103,13 +103,13 @@ def test_the_single_hop_finds_the_knee_from_any_start(mac):
     finals = {name: [final(lp) for lp in lps] for name, lps in loops.items()}
     everything = [T for Ts in finals.values() for T in Ts]
     assert max(everything) / min(everything) < 1.10, finals            # equal within ±5 % across starts
-    # within ±10 % of the knee (issue 13; measured: −4.5 … +2.5 %): DCF 13.2 ms, max-weight 8.31 ms
+    # within ±10 % of the knee (measured: −4.5 … +2.5 %): DCF 13.2 ms, max-weight 8.31 ms
     assert all(abs(T / knee(mac) - 1) < 0.10 for T in everything), (knee(mac), finals)
     for name, lps in loops.items():
         for lp in lps:
             assert loss(lp) <= (0.02 if name == "cold from 5 ms" else 0.01), (name, lp.name, loss(lp))
             # found in seconds, from starts 2.5-10x away: settled (within ±5 % of where it
-            # ends, and staying) by 30 s (issue 13; measured over 180 s, seed 1: max-weight
+            # ends, and staying) by 30 s (measured over 180 s, seed 1: max-weight
             # 5.6-9.0 s, DCF 4.0-20.6 s; seeds 2 and 3 on DCF: 14 of 15 runs, one at 90.8 s)
             t, T = np.array(lp.history.column("t")), np.array(lp.history.column("T"))
             late = T[t >= 10] / final(lp) - 1
@@ -132,11 +132,11 @@ def test_the_grid_from_a_cold_start_gives_the_middle_loop_the_largest_delay_requ
         flows = (lp.sensor, lp.control)
         mean_delay = sum(f.delays.sum for f in flows) / sum(f.delivered for f in flows)
         assert mean_delay < 2 * final(lp), (lp.name, mean_delay)
-    # every loop loses at most 2 % over the run (issue 13; measured here 0.46 / 1.92 / 0.34 %,
+    # every loop loses at most 2 % over the run (measured here 0.46 / 1.92 / 0.34 %,
     # with the wave blocks on 0.31 / 1.46 / 0.33 %, seeds 2-3: middle loop 1.92 / 1.38 %) —
     # close to the floor: the network alone loses
     # 1.39 % of loop 2's packets at fixed T = 0.1 s and 1.67 % at 0.4 s (aligned instants,
-    # hidden terminals on both sides of the middle row: README)
+    # hidden terminals on both sides of the middle row: docs/science/findings.md)
     assert all(loss(lp) <= 0.02 for lp in cl.loops), [loss(lp) for lp in cl.loops]
 
 

@@ -55,7 +55,7 @@ def send(proc: subprocess.Popen, sig: signal.Signals) -> None:
 
 
 def start(args: list[str], cwd: Path) -> subprocess.Popen:
-    # own session, so that a group signal reaches the CLI and its children only; SIGINT at its
+    # own process group (setsid), so that a group signal reaches the CLI and its children only; SIGINT at its
     # default (a background job of a non-interactive shell would inherit it ignored)
     return subprocess.Popen(COSIM + args, cwd=cwd, text=True, start_new_session=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),

@@ -111,13 +111,13 @@ def test_the_prices_conflict_neighbourhoods_follow_the_network():
 
 
 def test_scheduled_on_the_prices_the_grid_settles_again_within_30_s_after_each_event(tmp_path):
-    """Issue 17's grid (n6 down at 60 s, up at 120 s, 180 s) with the MAC scheduling on the
+    """The paper grid (n6 down at 60 s, up at 120 s, 180 s) with the MAC scheduling on the
     prices (max-weight, eq. 31): after each event every loop's T_h settles again within 30 s
     (measured 16.0 / 15.4 / 23.0 s after the down, 13.4 / 17.4 / 14.0 after the up) on a new
     answer — loop 1 sharing its row with loop 2's detour slows (13.8 → 17.5 ms), loop 3 alone
     on the bottom row speeds up (13.8 → 8.4 ms) — and the network as before gives the answer
     as before (within 2 %). Outputs bounded, every packet accounted for. On DCF (the YAML's
-    MAC) the grid does not settle within 30 s (README, "Network events")."""
+    MAC) the grid does not settle within 30 s (docs/science/findings.md, "Network events")."""
     import numpy as np
 
     from cosim.output.compare import load_run, read_trace
@@ -166,7 +166,7 @@ def test_a_rerouted_flows_delay_price_stays_on_its_scale(tmp_path, seed):
 
 
 def test_the_single_hop_rides_out_a_loss_burst_and_returns():
-    """Issue 17: 50 % loss on every link for 20 s (max-weight, adaptive): T_h lengthens during
+    """50 % loss on every link for 20 s (max-weight, adaptive): T_h lengthens during
     the burst — each extra attempt is airtime the channel took, so each link counts less
     capacity (c_l · 1/attempts) — and is back within ±5 % of its value before, and staying,
     within 30 s after it (measured over 180 s: 8.21 → 38.9 ms mean, back 10.0 s after)."""
@@ -194,7 +194,7 @@ def test_the_single_hop_rides_out_a_loss_burst_and_returns():
 
 
 def test_through_a_loss_burst_every_adaptive_loop_tracks_better_than_at_a_fixed_rate(tmp_path):
-    """Issue 17: the same burst (50 % on every link, 30-50 s), the loops adaptive and at the
+    """The same burst (50 % on every link, 30-50 s), the loops adaptive and at the
     fixed T = 12.5 ms of the paper's optimum: every loop's mean |r − y| over the burst is
     lower adaptive (measured 0.071 / 0.107 / 0.109 against 0.081 / 0.172 / 0.309 over 180 s
     with the burst at 80-100 s; here over 60 s with the burst at 30-50 s)."""

@@ -38,7 +38,7 @@ STUDY = ["network", str(EXPERIMENT), "--set", "network.mac=dcf", "--duration", "
 FIXED = ["network.mac=dcf", "duration=8", "reference.period=2", "trace.level=packets"] + PHY + [
     f"loops.{i}.sampling.{k}={v}" for i in range(3) for k, v in (("policy", "fixed"), ("delay_requirement", 0.01))]
 # adaptive from a start that does not hold the answer: T = 40 ms and cold prices; D fixed at
-# 20 ms (feasible on both: Table I's D search is the 180 s run of the README)
+# 20 ms (feasible on both: Table I's D search is the 180 s run of docs/science/validation.md)
 ADAPTIVE = ["network.mac=dcf", "duration=20", "adaptation.start=cold"] + PHY + [
     f"loops.{i}.sampling.{k}={v}" for i in range(3) for k, v in (("period", 0.04), ("delay_requirement", 0.02))]
 
@@ -190,7 +190,7 @@ def report(ns3_jobs, name: str) -> dict:
 @needs_ns3
 def test_below_the_knee_both_deliver_everything_with_delays_within_a_quarter(rows):
     """Below the knee, the Python DCF with ns-3's PHY options and ns-3 itself deliver every
-    packet; mean delays within 25 % (the issue's bound; 60 s runs: within 9 %, README)."""
+    packet; mean delays within 25 % (60 s runs: within 9 %, docs/science/validation.md)."""
     python, ns3 = rows
     for a, b in zip(python, ns3):
         assert a["loss"] == b["loss"] == 0.0

@@ -87,8 +87,8 @@ def test_the_plant_drops_in_and_tracks_near_the_continuous_loop(tmp_path, name, 
     """Loop 1's plant replaced, wave variables on (single_hop: adaptive sampling over the
     packet network; single_hop_fixed: fixed T over a constant delay): the run completes and
     its tracking error lies within 1.5× of the continuous closed loop's (python-control)."""
-    # at 1 Hz, as issue 14 measured: the bundled 20 s reference leaves no period to measure
-    # in 8 s (benchmarks/bench_third_party.py runs it for 180 s: the README's table)
+    # at 1 Hz: the bundled 20 s reference leaves no period to measure
+    # in 8 s (benchmarks/bench_third_party.py runs it for 180 s: docs/science/validation.md)
     exp, _ = load_experiment(ROOT / "experiments" / experiment, overrides(name, 8.0) + ["reference.period=1"])
     bound = tracking_error(exp, 0)
     report = run_experiment(exp, tmp_path / "r", progress=False, plots=False)

@@ -1,5 +1,5 @@
 """Shared fixtures for the ncs_lti FMU tests: one build per FMI version per
-session (in a temporary cache) and a thin uniform wrapper over fmpy's
+test run (in a temporary cache) and a thin uniform wrapper over fmpy's
 FMU2Slave / FMU3Slave."""
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ VR = value_references()
 
 @pytest.fixture(scope="session")
 def fmu_cache_root(tmp_path_factory):
-    """Root usable as $NCS_COSIM_CACHE; the session's FMUs live in <root>/fmus."""
+    """Root usable as $NCS_COSIM_CACHE; the test run's FMUs live in <root>/fmus."""
     return tmp_path_factory.mktemp("ncs_cosim_cache")
 
 

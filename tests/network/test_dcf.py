@@ -277,7 +277,7 @@ def test_saturation_throughput_matches_bianchi(capsys):
         for n, sim, model, p_sim, p_model in rows:
             print(f"{n:3d}   {sim / 1e6:10.4f}  {model / 1e6:14.4f}  {100 * (sim / model - 1):+5.2f}%   {p_sim:.3f}   {p_model:.3f}")
     for n, sim, model, p_sim, p_model in rows:
-        assert sim == pytest.approx(model, rel=0.05), n       # the bar
+        assert sim == pytest.approx(model, rel=0.05), n       # within 5 %
         assert p_sim == pytest.approx(p_model, abs=0.03), n
     assert np.mean([abs(sim / model - 1) for _, sim, model, _, _ in rows]) < 0.015   # what it does today
 

@@ -111,9 +111,10 @@ def describe_field(model: type[BaseModel], name: str) -> tuple[str, str]:
         comment = _comments(cls).get(name)
         if comment and comment not in said:
             said.append(comment)
-        said += [c for c in _clauses(_doc(cls), model.model_fields) if mention.search(c) and c not in said]
+        found = [c for c in _clauses(_doc(cls), model.model_fields) if mention.search(c) and c not in said]
+        said += sorted(found, key=lambda c: mention.search(c).start())  # the field's own clause first
     unit = _unit(said, comment_first=bool(comment_of(model, name)), mention=mention)
-    description = " ".join(said).replace("``", "`")
+    description = " ".join(p if p.endswith((".", ";", ":", "?", "!")) else p + "." for p in said).replace("``", "`")
     return description, unit
 
 
@@ -237,13 +238,16 @@ def _table(entries) -> list[str]:
     out = ["| field | type | default | unit | description |", "|---|---|---|---|---|"]
     for path, model, name, info in entries:
         description, unit = describe_field(model, name)
-        if not description and _models_in(info.annotation):
-            description = " ".join(_first_paragraph(m).replace("``", "`") for m, _ in _models_in(info.annotation)
-                                   if _first_paragraph(m))
-        if typing.get_origin(info.annotation) is not None or not isinstance(info.annotation, type):
-            kind = type_name(info.annotation, tuple(info.metadata))
+        models = _models_in(info.annotation)
+        kinds = [_discriminator(m) for m, _ in models]
+        if len(models) > 1 and all(kinds):  # a union told apart by ``kind``
+            kind = "object, by `kind`"
+            description = (description + " " if description else "") + "One of " + ", ".join(
+                f"`kind: {k}`" for k in kinds) + " (a section each, below)."
         else:
             kind = type_name(info.annotation, tuple(info.metadata))
+            if not description and models:
+                description = " ".join(_first_paragraph(m).replace("``", "`") for m, _ in models if _first_paragraph(m))
         cells = [f"`{path}`", kind, default_text(info), unit, description.replace("|", "\\|")]
         out.append("| " + " | ".join(c.replace("\n", " ") for c in cells) + " |")
     return out

@@ -121,7 +121,8 @@ class Linearization(Strict):
     start (``trajectory``, identified from the samples after the first quarter: a hybrid
     plant's start-up mode is left out). The model is in deviations from that point.
     ``order``: the model order identified when the states are unknown (default: found from
-    the data).
+    the data). ``amplitude``: the excitation's size, in the input's unit. ``step`` [s] and
+    ``samples``: the excitation's step and its number of steps.
     """
 
     method: Literal["auto", "jacobian", "identify", "model_exchange", "identification"] = "auto"

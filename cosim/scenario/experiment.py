@@ -137,7 +137,7 @@ class Endpoint(Strict):
     """A plant or a controller: a built-in model name or a path to an ``.fmu``.
 
     ``fmu``: ``robot_joint``, ``pi_controller``, ``lti`` (the built-in models) or a path to an
-    FMU file, relative to the experiment file. ``fmi``: the FMI version of a built-in model's
+    FMU file (``~`` expanded; a relative path is taken from the working directory). ``fmi``: the FMI version of a built-in model's
     FMU (2 or 3). ``node``: the network node it sits on (packet networks). ``disturbance``:
     the plant's disturbance (plants only).
 

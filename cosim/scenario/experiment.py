@@ -391,8 +391,8 @@ class DCFOptions(Strict):
 class MaxWeightOptions(Strict):
     """``weights``: what the slot schedule maximises — the links' backlogs, their congestion
     prices ν_l (eq. 31), or ``auto``: the prices when a loop adapts its sampling (the full
-    scheme), the backlogs otherwise. ``retry_limit``: the DATA attempts a packet gets in its
-    slots before it is dropped."""
+    scheme), the backlogs otherwise. ``retry_limit``: the retries a packet gets in later slots
+    after a lost attempt before it is dropped (``channel loss``)."""
 
     weights: Literal["auto", "backlog", "price"] = "auto"
     retry_limit: Annotated[int, Field(ge=0, le=255)] = 7

@@ -366,8 +366,9 @@ class DCFOptions(Strict):
     whose preamble a node detected (not frames that collide from their start, nor those
     from beyond the transmission range: energy only, as on ns-3).
 
-    ``cw_min`` and ``cw_max``: the contention window's bounds, in slots. ``short_retry_limit``
-    and ``long_retry_limit``: the attempts of a frame below and above ``rts_threshold``.
+    ``cw_min`` and ``cw_max``: the contention window's bounds, in slots. ``short_retry_limit``:
+    the transmissions of a frame sent without RTS (and of an RTS); ``long_retry_limit``: of a
+    DATA frame sent after a CTS.
     ``basic_rate`` [bit/s]: the rate of the PLCP header, ACK, RTS and CTS.
     """
 

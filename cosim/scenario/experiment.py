@@ -369,7 +369,8 @@ class DCFOptions(Strict):
     ``cw_min`` and ``cw_max``: the contention window's bounds, in slots. ``short_retry_limit``:
     the transmissions of a frame sent without RTS (and of an RTS); ``long_retry_limit``: of a
     DATA frame sent after a CTS.
-    ``basic_rate`` [bit/s]: the rate of the PLCP header, ACK, RTS and CTS.
+    ``basic_rate`` [bit/s]: the rate of the control frames (ACK, RTS, CTS); the PLCP preamble
+    and header go at 1 Mbit/s (192 µs) whatever the rates.
     """
 
     cw_min: Annotated[int, Field(ge=1, le=1023)] = 31

@@ -16,7 +16,7 @@ is ignored; with nothing new the last value is held (zero before the first packe
 
 With wave variables (the default, paper Fig. 3) the packets carry waves and each end runs
 a "b" block (:mod:`cosim.control.wave`) around its FMU; a wave is used once, and a step with no new
-wave uses the configured passive fill (zero by default). The plant node then acts once per
+wave uses the configured passive fill (energy hold by default). The plant node then acts once per
 instant, at ``ACTUATE``: it solves its b block with the plant's IPESH response, steps, and
 sends the backward wave, which the controller uses at its next instant — in discrete time
 the wave loop is algebraic, and this one-sample delay is what breaks it (the plant's

@@ -79,11 +79,16 @@ def describe(error: ValidationError, filename: str, root: yaml.Node | None, raw:
     dotted = ".".join(str(p) for p in loc)
     for item in overrides:
         path = item.partition("=")[0]
-        if dotted == path or dotted.startswith(path + ".") or path.startswith(dotted + "."):
+        if _overlaps(dotted.split("."), path.split(".")):
             return f"--set {item}: {field}: {text}"
     line = yaml_line(root, loc)
     where = f"{filename}:{line}" if line else filename
     return f"{where}: {field}: {text}"
+
+
+def _overlaps(a: list[str], b: list[str]) -> bool:
+    """One dotted path is a prefix of the other, a ``*`` part matching any."""
+    return all(x == y or "*" in (x, y) for x, y in zip(a, b))
 
 
 def _is_union_tag(loc: tuple, i: int) -> bool:

@@ -202,14 +202,15 @@ class Wave(Strict):
 
     ``b`` is the wave impedance; ``auto`` takes the controller's IPESH feedthrough D_d at
     the initial sampling time, which makes the controller side reflectionless.
-    ``fill`` is what a side uses when no new wave arrived: ``zero`` (passive, the
-    literature's dropout rule), ``energy_hold`` (hold the last wave as far as the energy
-    received allows: passive too) or ``hold`` (plain hold: not passive, for comparison).
+    ``fill`` is what a side uses when no new wave arrived: ``energy_hold`` (the default:
+    hold the last wave as far as the energy received allows, passive and it holds through
+    late samples; docs/results.md), ``zero`` (passive too, the literature's dropout rule) or
+    ``hold`` (plain hold: not passive, for comparison).
     """
 
     enabled: bool = True
     b: Union[PositiveFloat, Literal["auto"]] = "auto"
-    fill: Literal["zero", "energy_hold", "hold"] = "zero"
+    fill: Literal["zero", "energy_hold", "hold"] = "energy_hold"
 
 
 class Loop(Strict):

@@ -171,11 +171,39 @@ def check_network(experiment: Experiment, filename: str = "<string>", text: str 
         raise ConfigError(locate(filename, root, *problem, overrides=overrides))
 
 
+def expand_path(raw: Any, key: str, where: str = "", of: str = "the experiment") -> list[str]:
+    """A dotted path with ``*`` parts, one per element of the list or mapping there:
+    ``loops.*.sampling.period`` -> ``loops.0.sampling.period``, ``loops.1.sampling.period`` …"""
+    if "*" not in key.split("."):
+        return [key]
+    paths: list[list[str]] = [[]]
+    for part in key.split("."):
+        if part != "*":
+            paths = [p + [part] for p in paths]
+            continue
+        grown = []
+        for p in paths:
+            node = raw
+            for k in p:
+                node = node[int(k)] if isinstance(node, list) and k.isdigit() and int(k) < len(node) else (
+                    node.get(k) if isinstance(node, dict) else None)
+            if not isinstance(node, (list, dict)) or not node:
+                raise ConfigError(f"{where or key}: '*' expects a list or mapping at {'.'.join(p) or '(top level)'} of {of}")
+            grown += [p + [str(i)] for i in (range(len(node)) if isinstance(node, list) else node)]
+        paths = grown
+    return [".".join(p) for p in paths]
+
+
 def apply_override(raw: dict, item: str, filename: str = "<string>") -> None:
-    """Set one dotted ``PATH=VALUE`` in the raw experiment dict, creating mappings as needed."""
+    """Set one dotted ``PATH=VALUE`` in the raw experiment dict, creating mappings as needed;
+    a ``*`` part sets it in every element of the list or mapping there (as in sweeps)."""
     path, sep, text = item.partition("=")
     if not sep or not path:
         raise ConfigError(f"--set {item!r}: expected PATH=VALUE, e.g. loops.0.sampling.period=0.01")
+    if "*" in path.split("."):
+        for each in expand_path(raw, path, f"--set {path}"):
+            apply_override(raw, f"{each}={text}", filename)
+        return
     try:
         value = read_yaml(text, "--set")[1] if text.strip() else ""
     except ConfigError:

@@ -14,6 +14,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from cosim.errors import ConfigError
+from cosim.scenario.loading import expand_path
 from cosim.scenario.locations import yaml_line
 
 METRICS = ("tracking_error", "sampling_time", "delay", "loss", "utilization")
@@ -214,25 +215,7 @@ def load_sweep(path: str | Path, force: bool = False) -> Sweep:
 
 def _expand(raw: Any, key: str, sweep_path: Path) -> list[str]:
     """``loops.*.sampling.period`` -> one path per loop of the base experiment."""
-    if "*" not in key.split("."):
-        return [key]
-    paths = [[]]
-    for part in key.split("."):
-        if part != "*":
-            paths = [p + [part] for p in paths]
-            continue
-        grown = []
-        for p in paths:
-            node = raw
-            for k in p:
-                node = node[int(k)] if isinstance(node, list) and k.isdigit() and int(k) < len(node) else (
-                    node.get(k) if isinstance(node, dict) else None)
-            if not isinstance(node, (list, dict)) or not node:
-                raise ConfigError(f"{sweep_path}: {key}: '*' expects a list or mapping at {'.'.join(p) or '(top level)'} "
-                                  f"of the base experiment")
-            grown += [p + [str(i)] for i in (range(len(node)) if isinstance(node, list) else node)]
-        paths = grown
-    return [".".join(p) for p in paths]
+    return expand_path(raw, key, f"{sweep_path}: {key}", "the base experiment")
 
 
 def _dir_name(index: int, width: int, pairs: list[str], limit: int = 100) -> str:

@@ -14,61 +14,79 @@ from cosim.scenario.experiment import _NETWORK_KINDS, Experiment
 from cosim.scenario.locations import yaml_line
 
 
+# what each kind of pydantic error expected, as a phrase after "expected"; {noun} is the
+# field's kind of value: "a time in seconds", "an integer", "a number" ...
 _EXPECTED = {
-    "greater_than": "expected a number > {gt}",
-    "greater_than_equal": "expected a number >= {ge}",
-    "less_than": "expected a number < {lt}",
-    "less_than_equal": "expected a number <= {le}",
-    "float_parsing": "expected a number",
-    "float_type": "expected a number",
-    "finite_number": "expected a finite number",
-    "int_parsing": "expected an integer",
-    "int_type": "expected an integer",
-    "int_from_float": "expected an integer",
-    "bool_parsing": "expected true or false",
-    "bool_type": "expected true or false",
-    "string_type": "expected a string",
-    "dict_type": "expected a mapping",
-    "model_type": "expected a mapping",
-    "list_type": "expected a list",
-    "literal_error": "expected {expected}",
-    "too_short": "expected at least {min_length} item(s)",
-    "too_long": "expected at most {max_length} item(s)",
-    "string_too_short": "expected a non-empty string",
-    "string_too_long": "expected at most {max_length} characters",
-    "string_pattern_mismatch": "expected a name without '/', backslashes or control characters",
-    "tuple_type": "expected a list",
-    "list_type": "expected a list",
-    "float_from_int": "expected a number",
+    "greater_than": "{noun} > {gt:g}",
+    "greater_than_equal": "{noun} >= {ge:g}",
+    "less_than": "{noun} < {lt:g}",
+    "less_than_equal": "{noun} <= {le:g}",
+    "float_parsing": "{noun}",
+    "float_type": "{noun}",
+    "float_from_int": "{noun}",
+    "finite_number": "a finite number",
+    "int_parsing": "an integer",
+    "int_type": "an integer",
+    "int_from_float": "an integer",
+    "bool_parsing": "true or false",
+    "bool_type": "true or false",
+    "string_type": "a string",
+    "dict_type": "a mapping",
+    "model_type": "a mapping",
+    "model_attributes_type": "a mapping",
+    "list_type": "a list",
+    "tuple_type": "a list",
+    "literal_error": "{expected}",
+    "too_short": "at least {min_length} item(s)",
+    "too_long": "at most {max_length} item(s)",
+    "string_too_short": "a non-empty string",
+    "string_too_long": "at most {max_length} characters",
+    "string_pattern_mismatch": "a name without '/', backslashes or control characters",
 }
+_NOUNS = {"s": "a time in seconds", "m": "a distance in metres", "bit/s": "a data rate in bit/s",
+          "bytes": "a size in bytes"}
+# how pydantic names a member of a union in an error's location: literal['optimal'],
+# constrained-float, tuple[float, float], function-after[...] — not a field of the file
+_MEMBER = re.compile(r"^(?:[a-z]+(?:-[a-z]+)*\[.*\]|(?:constrained-|lax-|strict-)?(?:float|int|str|bool|none|list|dict))$")
 
 
 def describe(error: ValidationError, filename: str, root: yaml.Node | None, raw: dict, overrides=(), model=None) -> str:
     """The first validation error as one line: file:line: field: what was expected.
 
-    Unknown keys are reported before the missing fields they were probably meant to be.
+    Unknown keys are reported before the missing fields they were probably meant to be; a
+    value that fits none of a field's forms names them all (``'optimal' or a time in
+    seconds``), bounds with the field's unit, and an unknown key every valid key.
     """
+    model = model or Experiment
     errors = sorted(error.errors(), key=lambda e: e["type"] != "extra_forbidden")
     err = errors[0]
-    loc = [p for i, p in enumerate(err["loc"]) if not _is_union_tag(err["loc"], i)]
+    loc = _field_loc(err["loc"])
     kind, msg = err["type"], err["msg"]
     field = ".".join(str(p) for p in loc) or "(top level)"
+    info = _walk(loc, raw, model)[1]
     if kind == "extra_forbidden":
         parent, key = loc[:-1], str(loc[-1])
-        known = _known_fields(parent, raw, model or Experiment)
+        known = _known_fields(parent, raw, model)
         hint = difflib.get_close_matches(key, known, n=1)
         shown = sorted(known)
-        listed = ", ".join(shown[:12]) + (f", ... ({len(shown)} keys)" if len(shown) > 12 else "")
-        expected = f"did you mean {hint[0]!r}?" if hint else (f"expected one of: {listed}" if shown else "no keys are allowed here")
+        expected = f"did you mean {hint[0]!r}?" if hint else (f"expected one of: {', '.join(shown)}" if shown
+                                                               else "no keys are allowed here")
         text = f"unknown key {key!r} ({expected})"
         field = ".".join(str(p) for p in parent) or "(top level)"
     elif kind == "missing":
-        text = "missing required field"
+        u = _unit_of(info)
+        text = "missing required field" + (f" ({_NOUNS[u]})" if u else "")
     elif kind == "union_tag_invalid" or (loc[:1] == ["network"] and kind == "union_tag_not_found"):
-        text = f"expected kind one of {sorted(_NETWORK_KINDS)}, got {err.get('input', {}).get('kind') if isinstance(err.get('input'), dict) else err.get('input')!r}"
+        given = err.get("input", {}).get("kind") if isinstance(err.get("input"), dict) else err.get("input")
+        text = f"expected {_or([repr(k) for k in sorted(_NETWORK_KINDS)])}, got {_short(given)}"
         field = "network.kind"
+    elif len(err["loc"]) > len(loc) and _MEMBER.match(str(err["loc"][-1])):
+        # a union: one error per form the value could have taken
+        forms = [e for e in errors if _field_loc(e["loc"]) == loc and len(e["loc"]) > len(loc)]
+        phrases = [p for e in forms for p in (_literals(e) if e["type"] == "literal_error" else [_phrase(e, info)])]
+        text = f"expected {_or(phrases)}, got {_short(err.get('input'))}"
     elif kind in _EXPECTED:
-        text = _EXPECTED[kind].format(**err.get("ctx", {})) + f", got {_short(err.get('input'))}"
+        text = f"expected {_phrase(err, info)}, got {_short(err.get('input'))}"
     else:
         msg = msg.removeprefix("Value error, ")
         text = f"{msg}, got {_short(err.get('input'))}" if "input" in err and kind != "value_error" else msg
@@ -86,6 +104,65 @@ def describe(error: ValidationError, filename: str, root: yaml.Node | None, raw:
     return f"{where}: {field}: {text}"
 
 
+def _field_loc(loc: tuple) -> list:
+    """An error's location as the file's path: without the network's kind tag and the union members."""
+    return [p for i, p in enumerate(loc) if not _is_union_tag(loc, i) and not (isinstance(p, str) and _MEMBER.match(p))]
+
+
+def _literals(err: dict) -> list[str]:
+    """The values of a literal error's "'x', 'y' or 'z'", one by one."""
+    return re.findall(r"'[^']*'|[^,' ]+(?= or |, |$)", str((err.get("ctx") or {}).get("expected", "")))
+
+
+def _phrase(err: dict, info: Any) -> str:
+    """What one error expected, in the field's terms (its unit, integer or number)."""
+    kind = err["type"]
+    if kind not in _EXPECTED:
+        return ""
+    ctx = dict(err.get("ctx") or {})
+    u = _unit_of(info)
+    noun = _NOUNS[u] if u else ("an integer" if _is_int(info) else "a number")
+    phrase = _EXPECTED[kind].format(noun=noun, **ctx)
+    if kind in ("float_parsing", "int_parsing") and u and re.match(r"\s*[-+.\d]", str(err.get("input"))):
+        phrase += " (a plain number, no unit)"
+    return phrase
+
+
+def _or(phrases: list[str]) -> str:
+    """'a', 'b' or 'c'."""
+    parts = list(dict.fromkeys(p for p in phrases if p))
+    return parts[0] if len(parts) == 1 else ", ".join(parts[:-1]) + " or " + parts[-1]
+
+
+def _unit_of(info: Any) -> str | None:
+    """The unit a field declares (:func:`cosim.scenario.experiment.unit`), also inside a union."""
+    import typing
+
+    if info is None:
+        return None
+    extra = getattr(info, "json_schema_extra", None)
+    if isinstance(extra, dict) and "unit" in extra:
+        return extra["unit"]
+    stack = [getattr(info, "annotation", None)]
+    while stack:
+        a = stack.pop()
+        for m in getattr(a, "__metadata__", ()):
+            extra = getattr(m, "json_schema_extra", None)
+            if isinstance(extra, dict) and "unit" in extra:
+                return extra["unit"]
+        stack += typing.get_args(a)
+    return None
+
+
+def _is_int(info: Any) -> bool:
+    import typing
+
+    a = getattr(info, "annotation", None)
+    while typing.get_origin(a) is typing.Annotated:
+        a = typing.get_args(a)[0]
+    return a is int
+
+
 def _overlaps(a: list[str], b: list[str]) -> bool:
     """One dotted path is a prefix of the other, a ``*`` part matching any."""
     return all(x == y or "*" in (x, y) for x, y in zip(a, b))
@@ -95,10 +172,11 @@ def _is_union_tag(loc: tuple, i: int) -> bool:
     return i > 0 and loc[i - 1] == "network" and loc[i] in _NETWORK_KINDS
 
 
-def _known_fields(parent: list, raw: dict, model: Any = None) -> list[str]:
-    model = model or Experiment
-    node: Any = raw
-    for key in parent:
+def _walk(loc: list, raw: Any, model: Any) -> tuple[Any, Any]:
+    """The model reached along ``loc`` and the field info of its last key (None where the
+    path leaves the models, e.g. at a mapping's own key)."""
+    node, info = raw, None
+    for key in loc:
         if isinstance(node, (list, dict)):
             try:
                 node = node[key]
@@ -106,9 +184,15 @@ def _known_fields(parent: list, raw: dict, model: Any = None) -> list[str]:
                 node = None
         if isinstance(key, int):
             continue
-        annotation = model.model_fields[key].annotation if key in getattr(model, "model_fields", {}) else None
-        model = _model_of(annotation, node)
-    return list(getattr(model, "model_fields", {}))
+        info = getattr(model, "model_fields", {}).get(key)
+        if info is None:
+            return None, None
+        model = _model_of(info.annotation, node)
+    return model, info
+
+
+def _known_fields(parent: list, raw: dict, model: Any = None) -> list[str]:
+    return list(getattr(_walk(parent, raw, model or Experiment)[0], "model_fields", {}))
 
 
 def _model_of(annotation: Any, node: Any) -> Any:

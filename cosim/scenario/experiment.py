@@ -15,6 +15,18 @@ PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegativeFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 Probability = Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)]
+UNITS = {"s": "seconds", "m": "metres", "bit/s": "bit/s", "bytes": "bytes"}
+
+
+def unit(symbol: str) -> Any:
+    """A field's unit, for the schema (``unit``, the description) and the error messages."""
+    return Field(description=f"in {UNITS[symbol]}", json_schema_extra={"unit": symbol})
+
+
+Seconds = Annotated[float, Field(gt=0, allow_inf_nan=False), unit("s")]
+NonNegativeSeconds = Annotated[float, Field(ge=0, allow_inf_nan=False), unit("s")]
+Metres = Annotated[float, Field(gt=0, allow_inf_nan=False), unit("m")]
+BitRate = Annotated[float, Field(gt=0, allow_inf_nan=False), unit("bit/s")]
 # A name that becomes a directory (runs/<name>) or part of a flow name (<loop>/sensor): one
 # path component, no separators or control characters.
 def _not_dots(name: str) -> str:
@@ -43,7 +55,7 @@ class Reference(Strict):
     """
 
     kind: Literal["sine"] = "sine"
-    period: PositiveFloat = 1.0
+    period: Seconds = 1.0
     amplitude: FiniteFloat = 1.0
     offset: FiniteFloat = 0.0
     about: Literal["operating_point", "zero"] = "operating_point"
@@ -54,14 +66,14 @@ class Reference(Strict):
 class Bursts(Strict):
     """The disturbance is on during [start + k·every, start + k·every + duration)."""
 
-    every: PositiveFloat = 15.0
-    duration: PositiveFloat = 1.0
-    start: NonNegativeFloat = 0.0
+    every: Seconds = 15.0
+    duration: Seconds = 1.0
+    start: NonNegativeSeconds = 0.0
 
     @model_validator(mode="after")
     def _duration_fits(self) -> "Bursts":
         if self.duration > self.every:
-            raise ValueError(f"duration ({self.duration}) must not exceed every ({self.every})")
+            raise ValueError(f"duration ({self.duration:g} s) must not exceed every ({self.every:g} s)")
         return self
 
 
@@ -76,7 +88,7 @@ class Disturbance(Strict):
 class UtilityTable(Strict):
     """A user-supplied utility U at sampling times T (instead of the model's eq. 13)."""
 
-    periods: Annotated[list[PositiveFloat], Field(min_length=2)]
+    periods: Annotated[list[Seconds], Field(min_length=2)]
     values: Annotated[list[Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)]], Field(min_length=2)]
 
     @model_validator(mode="after")
@@ -111,7 +123,7 @@ class Linearization(Strict):
     method: Literal["auto", "jacobian", "identify", "model_exchange", "identification"] = "auto"
     about: Literal["start", "steady", "trajectory"] = "start"
     amplitude: PositiveFloat = 1e-3
-    step: PositiveFloat = 0.01
+    step: Seconds = 0.01
     samples: Annotated[int, Field(ge=20, le=100000)] = 400
     order: Annotated[int, Field(ge=1, le=8)] | None = None
 
@@ -182,18 +194,19 @@ class Sampling(Strict):
     """
 
     policy: Literal["fixed", "adaptive"] = "fixed"
-    period: PositiveFloat
-    delay_requirement: Union[Literal["optimal"], PositiveFloat] = "optimal"
-    min_period: PositiveFloat = 0.002
-    max_period: PositiveFloat = 0.4
-    phase: Union[Literal["aligned", "random"], NonNegativeFloat] = "aligned"
+    period: Seconds
+    delay_requirement: Union[Literal["optimal"], Seconds] = "optimal"
+    min_period: Seconds = 0.002
+    max_period: Seconds = 0.4
+    phase: Union[Literal["aligned", "random"], NonNegativeSeconds] = "aligned"
 
     @model_validator(mode="after")
     def _bounds(self) -> "Sampling":
         if not self.min_period <= self.period <= self.max_period and self.policy == "adaptive":
-            raise ValueError(f"period {self.period} must lie in [min_period {self.min_period}, max_period {self.max_period}]")
+            raise ValueError(f"period {self.period:g} s must lie in [min_period {self.min_period:g} s, "
+                             f"max_period {self.max_period:g} s]")
         if not isinstance(self.phase, str) and self.phase >= self.period:
-            raise ValueError(f"phase {self.phase} s must lie in [0, period {self.period}): the offset of the loop's instants")
+            raise ValueError(f"phase {self.phase:g} s must lie in [0, period {self.period:g} s): the offset of the loop's instants")
         return self
 
 
@@ -233,8 +246,8 @@ class Loop(Strict):
 
 
 class NetworkBase(Strict):
-    capacity: PositiveFloat = 2e6
-    packet_size: Annotated[int, Field(gt=0, le=65535)] = 260  # bytes
+    capacity: BitRate = 2e6
+    packet_size: Annotated[int, Field(gt=0, le=65535), unit("bytes")] = 260
 
 
 class IdealNetwork(NetworkBase):
@@ -247,24 +260,24 @@ class FixedNetwork(NetworkBase):
     """Constant delay and independent (Bernoulli) loss per packet."""
 
     kind: Literal["fixed"]
-    delay: NonNegativeFloat = 0.0
+    delay: NonNegativeSeconds = 0.0
     loss: Annotated[float, Field(ge=0, lt=1, allow_inf_nan=False)] = 0.0
 
 
 class LineTopology(Strict):
     n: Annotated[int, Field(ge=2)]
-    spacing: PositiveFloat
+    spacing: Metres
 
 
 class GridTopology(Strict):
     rows: Annotated[int, Field(ge=1)]
     cols: Annotated[int, Field(ge=1)]
-    spacing: PositiveFloat
+    spacing: Metres
 
 
 class RandomTopology(Strict):
     n: Annotated[int, Field(ge=2)]
-    area: Union[PositiveFloat, tuple[PositiveFloat, PositiveFloat]]
+    area: Union[Metres, tuple[Metres, Metres]]
     seed: Annotated[int, Field(ge=0)] = 0
 
 
@@ -317,10 +330,10 @@ class DCFOptions(Strict):
     cw_max: Annotated[int, Field(ge=1, le=65535)] = 1023
     short_retry_limit: Annotated[int, Field(ge=1, le=255)] = 7
     long_retry_limit: Annotated[int, Field(ge=1, le=255)] = 4
-    rts_threshold: Annotated[int, Field(ge=0)] | None = None
-    basic_rate: PositiveFloat = 1e6
+    rts_threshold: Annotated[int, Field(ge=0), unit("bytes")] | None = None
+    basic_rate: BitRate = 1e6
     immediate_access: bool = True
-    cca_time: Annotated[float, Field(ge=0, lt=20e-6, allow_inf_nan=False)] = 0.0
+    cca_time: Annotated[float, Field(ge=0, lt=20e-6, allow_inf_nan=False), unit("s")] = 0.0
     capture: bool = False
 
     @model_validator(mode="after")
@@ -346,14 +359,14 @@ class NetworkEvent(Strict):
     until ``until``), ``capacity`` (the data rate [bit/s] from ``at``, until ``until`` or for
     good). Routing learns of a down, up or move ``network.route_detection`` s later."""
 
-    at: NonNegativeFloat
-    until: PositiveFloat | None = None
+    at: NonNegativeSeconds
+    until: Seconds | None = None
     down: Name | None = None
     up: Name | None = None
     move: Annotated[dict[Name, tuple[FiniteFloat, FiniteFloat]], Field(min_length=1, max_length=1)] | None = None
     loss: Loss | None = None
     link: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.]+(-|->)[A-Za-z0-9_.]+$")] | None = None
-    capacity: PositiveFloat | None = None
+    capacity: BitRate | None = None
 
     @model_validator(mode="after")
     def _one_change(self) -> "NetworkEvent":
@@ -394,20 +407,20 @@ class PacketNetwork(NetworkBase):
     kind: Literal["packet"]
     mac: Literal["dcf", "maxweight"] = "dcf"
     topology: Topology
-    tx_range: PositiveFloat = 250.0
-    cs_range: PositiveFloat = 250.0
+    tx_range: Metres = 250.0
+    cs_range: Metres = 250.0
     queue_limit: Annotated[int, Field(ge=1)] = 50
     loss: Loss = Loss()
     routes: dict[str, Annotated[list[str], Field(min_length=2)]] = Field(default_factory=dict)
     dcf: DCFOptions = DCFOptions()
     maxweight: MaxWeightOptions = MaxWeightOptions()
     events: list[NetworkEvent] = Field(default_factory=list)
-    route_detection: NonNegativeFloat = 1.0  # [s] until routing learns of a node down, up or moved
+    route_detection: NonNegativeSeconds = 1.0  # until routing learns of a node down, up or moved
 
     @model_validator(mode="after")
     def _ranges(self) -> "PacketNetwork":
         if self.cs_range < self.tx_range:
-            raise ValueError(f"cs_range ({self.cs_range} m) must be >= tx_range ({self.tx_range} m)")
+            raise ValueError(f"cs_range ({self.cs_range:g} m) must be >= tx_range ({self.tx_range:g} m)")
         return self
 
     @field_validator("packet_size")
@@ -488,15 +501,15 @@ class Adaptation(Strict):
     start prices. Either way Table I starts at the model's W^l bound D^l.
     """
 
-    update_period: PositiveFloat = 0.2
+    update_period: Seconds = 0.2
     beta: PositiveFloat = 0.3   # a link's price moves by at most e^±β per update
     gamma: PositiveFloat = 0.05  # μ slower than ν: the two integrators of the cascade do not cycle
-    window: Annotated[float, Field(ge=1.0)] = 1.0  # s the links' estimators average over
-    outer_period: PositiveFloat = 2.0  # at least this long between Table I steps ...
-    settle_window: PositiveFloat = 2.0  # ... and only once T_h's mean over this long
+    window: Annotated[float, Field(ge=1.0, allow_inf_nan=False), unit("s")] = 1.0  # the links' estimators average over
+    outer_period: Seconds = 2.0  # at least this long between Table I steps ...
+    settle_window: Seconds = 2.0  # ... and only once T_h's mean over this long
     settle_band: PositiveFloat = 0.02   # moved less than this fraction from the window before
-    adjustment: PositiveFloat = 0.002
-    epsilon: PositiveFloat = 0.0005
+    adjustment: Seconds = 0.002
+    epsilon: Seconds = 0.0005
     delay_model: Literal["analytic", "profiled"] = "profiled"
     neighbour_prices: Literal["auto", "on", "off"] = "auto"
     delay_statistic: Union[Literal["mean"], Annotated[float, Field(gt=0, lt=1)]] = 0.95
@@ -512,7 +525,7 @@ class Adaptation(Strict):
 
 class Experiment(Strict):
     name: Name
-    duration: PositiveFloat
+    duration: Seconds
     seed: Annotated[int, Field(ge=0)] = 0
     reference: Reference = Reference()
     loops: Annotated[list[Loop], Field(min_length=1)]
@@ -569,7 +582,7 @@ class Generate(Strict):
     wave: Wave = Wave()
     disturbance: Disturbance | None = None
     disturbed_every: Annotated[int, Field(ge=1)] = 1
-    stagger: NonNegativeFloat = 0.0
+    stagger: NonNegativeSeconds = 0.0
 
     @field_validator("hops")
     @classmethod

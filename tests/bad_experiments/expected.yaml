@@ -14,16 +14,16 @@ cap_infinite_capacity.yaml:
   error: 'network.capacity: expected a finite number'
   line: 13
 cap_negative_capacity.yaml:
-  error: 'network.capacity: expected a number > 0.0, got ''-2.0e6'''
+  error: 'network.capacity: expected a data rate in bit/s > 0, got ''-2.0e6'''
   line: 13
 cap_packet_too_large.yaml:
   error: 'network.packet_size: a 4000-byte packet does not fit an 802.11 frame: expected at most 2304 bytes'
   line: 14
 cap_zero_capacity.yaml:
-  error: 'network.capacity: expected a number > 0.0, got 0'
+  error: 'network.capacity: expected a data rate in bit/s > 0, got 0'
   line: 13
 cap_zero_packet_size.yaml:
-  error: 'network.packet_size: expected a number > 0, got 0'
+  error: 'network.packet_size: expected a size in bytes > 0, got 0'
   line: 14
 dup_loop_name.yaml:
   error: 'loops: duplicate loop name ''loop1'''
@@ -37,25 +37,25 @@ dup_top_level_key.yaml:
   error: 'invalid YAML: duplicate key ''duration'' (first at line 3)'
   line: 5
 mac_basic_rate_zero.yaml:
-  error: 'network.dcf.basic_rate: expected a number > 0.0, got 0'
+  error: 'network.dcf.basic_rate: expected a data rate in bit/s > 0, got 0'
   line: 12
 mac_cw_min_above_cw_max.yaml:
   error: 'network.dcf: cw_max (31) must be >= cw_min (63)'
   line: 12
 mac_cw_min_negative.yaml:
-  error: 'network.dcf.cw_min: expected a number >= 1, got -1'
+  error: 'network.dcf.cw_min: expected an integer >= 1, got -1'
   line: 12
 mac_maxweight_retry_negative.yaml:
-  error: 'network.maxweight.retry_limit: expected a number >= 0, got -1'
+  error: 'network.maxweight.retry_limit: expected an integer >= 0, got -1'
   line: 12
 mac_retry_limit_huge.yaml:
-  error: 'network.dcf.long_retry_limit: expected a number <= 255, got 1000'
+  error: 'network.dcf.long_retry_limit: expected an integer <= 255, got 1000'
   line: 12
 mac_retry_limit_zero.yaml:
-  error: 'network.dcf.short_retry_limit: expected a number >= 1, got 0'
+  error: 'network.dcf.short_retry_limit: expected an integer >= 1, got 0'
   line: 12
 mac_rts_threshold_negative.yaml:
-  error: 'network.dcf.rts_threshold: expected a number >= 0, got -5'
+  error: 'network.dcf.rts_threshold: expected a size in bytes >= 0, got -5'
   line: 12
 mac_unknown_mac.yaml:
   error: 'network.mac: expected ''dcf'' or ''maxweight'', got ''csma'''
@@ -90,48 +90,48 @@ range_adaptation_start_unknown.yaml:
   error: "adaptation.start: expected 'model' or 'cold', got 'warm'"
   line: 42
 range_adaptive_period_outside_bounds.yaml:
-  error: 'loops.0.sampling: period 0.05 must lie in [min_period 0.1, max_period 0.4]'
+  error: 'loops.0.sampling: period 0.05 s must lie in [min_period 0.1 s, max_period 0.4 s]'
   line: 30
 range_burst_longer_than_every.yaml:
-  error: 'loops.1.plant.disturbance.bursts: duration (20.0) must not exceed every (15.0)'
+  error: 'loops.1.plant.disturbance.bursts: duration (20 s) must not exceed every (15 s)'
   line: 26
 range_cs_below_tx.yaml:
-  error: 'network: cs_range (100.0 m) must be >= tx_range (250.0 m)'
+  error: 'network: cs_range (100 m) must be >= tx_range (250 m)'
 range_event_beyond_duration.yaml:
   error: 'network.events.0.at: 200 s is not within the run (duration 180 s)'
   line: 15
 range_loss_above_one.yaml:
-  error: 'network.loss: expected a number < 1.0, got 1.5'
+  error: 'network.loss: expected a number < 1, got 1.5'
   line: 12
 range_negative_duration.yaml:
-  error: 'duration: expected a number > 0.0, got -20'
+  error: 'duration: expected a time in seconds > 0, got -20'
   line: 3
 range_negative_period.yaml:
-  error: 'loops.0.sampling.period: expected a number > 0'
+  error: 'loops.0.sampling.period: expected a time in seconds > 0, got -0.0125'
   line: 21
 range_negative_update_period.yaml:
-  error: 'adaptation.update_period: expected a number > 0'
+  error: 'adaptation.update_period: expected a time in seconds > 0, got -0.2'
   line: 20
 range_phase_beyond_period.yaml:
-  error: "loops.0.sampling: phase 0.02 s must lie in [0, period 0.0125): the offset of the loop's instants"
+  error: 'loops.0.sampling: phase 0.02 s must lie in [0, period 0.0125 s): the offset of the loop''s instants'
   line: 46
 range_queue_limit_zero.yaml:
-  error: 'network.queue_limit: expected a number >= 1, got 0'
+  error: 'network.queue_limit: expected an integer >= 1, got 0'
   line: 17
 range_start_scale_negative.yaml:
-  error: 'adaptation.start_scale: expected a number > 0.0, got -4'
+  error: 'adaptation.start_scale: expected a number > 0, got -4'
   line: 42
 range_start_scale_zero.yaml:
-  error: 'adaptation.start_scale: expected a number > 0.0, got 0'
+  error: 'adaptation.start_scale: expected a number > 0, got 0'
   line: 42
 range_zero_duration.yaml:
-  error: 'duration: expected a number > 0.0, got 0'
+  error: 'duration: expected a time in seconds > 0, got 0'
   line: 3
 range_zero_period.yaml:
-  error: 'loops.0.sampling.period: expected a number > 0.0, got 0'
+  error: 'loops.0.sampling.period: expected a time in seconds > 0, got 0'
   line: 11
 range_zero_reference_period.yaml:
-  error: 'reference.period: expected a number > 0.0, got 0'
+  error: 'reference.period: expected a time in seconds > 0, got 0'
   line: 7
 ref_adaptive_needs_packet_network.yaml:
   error: 'loops.0.sampling.policy: adaptive sampling needs the prices of a packet network'
@@ -196,13 +196,13 @@ syntax_unclosed_flow.yaml:
 syntax_unquoted_bracket.yaml:
   error: invalid YAML
 type_capacity_with_unit.yaml:
-  error: 'network.capacity: expected a number, got ''2 Mbit/s'''
+  error: 'network.capacity: expected a data rate in bit/s (a plain number, no unit), got ''2 Mbit/s'''
   line: 13
 type_duration_nan.yaml:
   error: 'duration: expected a finite number'
   line: 3
 type_duration_string.yaml:
-  error: 'duration: expected a number, got ''10s'''
+  error: 'duration: expected a time in seconds (a plain number, no unit), got ''10s'''
   line: 3
 type_event_two_changes.yaml:
   error: 'network.events.0: give exactly one of down, up, move, loss, capacity (got down, up)'
@@ -214,7 +214,7 @@ type_packet_size_float.yaml:
   error: 'network.packet_size: expected an integer, got 260.5'
   line: 14
 type_period_list.yaml:
-  error: 'loops.0.sampling.period: expected a number, got [0.0125]'
+  error: 'loops.0.sampling.period: expected a time in seconds, got [0.0125]'
   line: 21
 type_position_infinite.yaml:
   error: 'network.topology.nodes.n3.0: expected a finite number'
@@ -250,7 +250,7 @@ unknown_key_maxweight.yaml:
   error: 'network.maxweight: unknown key ''weigths'' (did you mean ''weights''?)'
   line: 12
 unknown_key_no_near_match.yaml:
-  error: 'loops.0.plant: unknown key ''colour'' (expected one of: disturbance, fmi, fmu, gains, input, input_scale, interface, isolate, linearization, node, output, output_scale, ... (15 keys))'
+  error: 'loops.0.plant: unknown key ''colour'' (expected one of: disturbance, fmi, fmu, gains, input, input_scale, interface, isolate, linearization, node, output, output_scale, output_timing, parameters, states)'
   line: 19
 unknown_key_perod.yaml:
   error: 'loops.0.sampling: unknown key ''perod'' (did you mean ''period''?)'

@@ -35,9 +35,9 @@ def test_single_hop_has_the_paper_parameters():
 
 @pytest.mark.parametrize("old,new,expected", [
     ("period: 0.0125}", "perod: 0.0125}", "exp.yaml:24: loops.0.sampling: unknown key 'perod' (did you mean 'period'?)"),
-    ("duration: 180 ", "duration: -3 ", "exp.yaml:6: duration: expected a number > 0"),
-    ("delay: 0.005", "delay: fast", "exp.yaml:14: network.delay: expected a number, got 'fast'"),
-    ("kind: fixed", "kind: wifi", "exp.yaml:13: network.kind: expected kind one of ['fixed', 'ideal', 'ns3', 'packet'], got 'wifi'"),
+    ("duration: 180 ", "duration: -3 ", "exp.yaml:6: duration: expected a time in seconds > 0"),
+    ("delay: 0.005", "delay: fast", "exp.yaml:14: network.delay: expected a time in seconds, got 'fast'"),
+    ("kind: fixed", "kind: wifi", "exp.yaml:13: network.kind: expected 'fixed', 'ideal', 'ns3' or 'packet', got 'wifi'"),
     ("name: loop2", "name: loop1", "loops: duplicate loop name 'loop1'"),
     ("loss: 0.0", "loss: 1.5", "exp.yaml:15: network.loss: expected a number < 1"),
     ("policy: fixed", "policy: sometimes", "loops.0.sampling.policy: expected 'fixed' or 'adaptive', got 'sometimes'"),
@@ -75,7 +75,7 @@ def test_missing_file(tmp_path):
     ("name: single_hop_fixed", "name: ../out", "exp.yaml:5: name: expected a name without '/'"),
     ("seed: 1", "seed: &a [*a]", "invalid YAML"),
     ("seed: 1", "seed: 1" + "0" * 5000, "exp.yaml: invalid YAML: Exceeds the limit (4300 digits)"),
-    ("packet_size: 260", "packet_size: 70000", "network.packet_size: expected a number <= 65535"),
+    ("packet_size: 260", "packet_size: 70000", "network.packet_size: expected a size in bytes <= 65535"),
 ])
 def test_unsafe_or_ambiguous_yaml_is_refused(old, new, expected):
     assert old in SINGLE_HOP

@@ -86,7 +86,7 @@ def test_overrides_reach_the_generator_and_the_generated_loops():
 @pytest.mark.parametrize("kwargs, extra, message", [
     (dict(count=9, rows=4, cols=4), "", "generate.hops: cannot place 9 loops"),  # 18 endpoints > 16 nodes
     (dict(hops=7), "", "generate.hops: cannot place 8 loops"),  # 4x4 grid: at most 6 hops
-    (dict(count=0), "", "g.yaml:9: generate.count: expected a number >= 1, got 0"),
+    (dict(count=0), "", "g.yaml:9: generate.count: expected an integer >= 1, got 0"),
     (dict(hops="[3, 1]"), "", "generate.hops: [3, 1]: min must be <= max"),
     (dict(), "  sampling_time: 0.1\n", "unknown key 'sampling_time'"),
     (dict(), "  plant: {fmu: robot_joint, node: n1}\n", "generate.plant: node is chosen by the generator"),
@@ -125,7 +125,7 @@ def test_large_files_run_and_conserve_packets(tmp_path, name, loops, nodes):
 
 def test_a_bad_template_names_the_generator_field():
     text = GRID.format(rows=4, cols=4, count=8, hops=1, seed=0, extra="").replace("period: 0.1", "period: -1")
-    with pytest.raises(ConfigError, match=r"^g.yaml:\d+: generate.sampling.period: expected a number > 0.0, got -1$"):
+    with pytest.raises(ConfigError, match=r"^g.yaml:\d+: generate.sampling.period: expected a time in seconds > 0, got -1$"):
         parse_experiment(text, "g.yaml")
 
 

@@ -53,3 +53,30 @@ def test_a_bad_value_under_a_star_names_the_override(capsys):
     err = capsys.readouterr().err
     assert code == 2 and len(err.splitlines()) == 1
     assert err.startswith("cosim: error: --set loops.*.sampling.period=-1: loops.0.sampling.period: "), err
+
+
+# ---------------------------------------------------------------- error messages
+
+
+@pytest.mark.parametrize("override,message", [
+    # a value that fits none of a field's forms: every form, never the schema library's names for them
+    ("loops.0.sampling.delay_requirement=optimum",
+     "loops.0.sampling.delay_requirement: expected 'optimal' or a time in seconds, got 'optimum'"),
+    ("loops.0.sampling.phase=-1", "loops.0.sampling.phase: expected 'aligned', 'random' or a time in seconds >= 0, got -1"),
+    # bounds and types in the field's unit
+    ("duration=-3", "duration: expected a time in seconds > 0, got -3"),
+    ("network.tx_range=0", "network.tx_range: expected a distance in metres > 0, got 0"),
+    ("network.capacity=2 Mbit/s", "network.capacity: expected a data rate in bit/s (a plain number, no unit), got '2 Mbit/s'"),
+    ("network.packet_size=0", "network.packet_size: expected a size in bytes > 0, got 0"),
+    ("network.dcf.cw_min=0", "network.dcf.cw_min: expected an integer >= 1, got 0"),
+    ("network.kind=wifi", "network.kind: expected 'fixed', 'ideal', 'ns3' or 'packet', got 'wifi'"),
+    # every valid key, none cut off
+    ("loops.0.plant.colour=red", "loops.0.plant: unknown key 'colour' (expected one of: disturbance, fmi, fmu, gains, input, "
+     "input_scale, interface, isolate, linearization, node, output, output_scale, output_timing, parameters, states)"),
+])
+def test_error_messages_name_the_allowed_forms_and_units(override, message, capsys):
+    code = main(["run", str(EXPERIMENTS / "single_hop.yaml"), "--set", override, "-q"])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.splitlines()) == 1, err
+    assert err.strip() == f"cosim: error: --set {override}: {message}"
+    assert "literal[" not in err and "constrained-" not in err and "keys)" not in err

@@ -47,9 +47,9 @@ def test_grid_routes_are_the_shortest_paths_across(tmp_path):
     (("node: n1}", "node: n9}"), "loops.0.plant.node: 'n9' is not a node of network.topology (nodes: n1, n2, n3, n4, n5, n6)"),
     (("n6: [100, 50]", "n6: [900, 50]"), "network.topology: node 'n6' at (900, 50) is out of range of every other node"),
     (("controller: {fmu: pi_controller, node: n4}", "controller: {fmu: pi_controller, node: n1}"), "loops.0: plant and controller are both on node 'n1'"),
-    (("cs_range: 250 ", "cs_range: 100 "), "cs_range (100.0 m) must be >= tx_range (250.0 m)"),
+    (("cs_range: 250 ", "cs_range: 100 "), "cs_range (100 m) must be >= tx_range (250 m)"),
     (("mac: maxweight", "mac: csma"), "network.mac: expected 'dcf' or 'maxweight', got 'csma'"),
-    (("queue_limit: 50", "queue_limit: 0"), "network.queue_limit: expected a number >= 1"),
+    (("queue_limit: 50", "queue_limit: 0"), "network.queue_limit: expected an integer >= 1"),
 ])
 def test_bad_packet_network_inputs_name_the_field(tmp_path, edit, expected):
     assert edit[0] in SINGLE_HOP

@@ -133,7 +133,7 @@ def cli(*args, cwd):
     (("period: 0.0125", "perod: 0.0125"), "unknown key 'perod' (did you mean 'period'?)"),
     (("fmu: robot_joint", "fmu: missing/plant.fmu"), "loops.0.plant.fmu: FMU file 'missing/plant.fmu' not found"),
     (("fmu: robot_joint", "fmu: robot_jiont"), "neither a built-in model"),
-    (("duration: 10", "duration: 0"), "duration: expected a number > 0"),
+    (("duration: 10", "duration: 0"), "duration: expected a time in seconds > 0"),
 ])
 def test_cli_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, edit, expected):
     _, text = experiment()

@@ -169,7 +169,7 @@ BAD = [
     ("base_missing", "base: nowhere.yaml\nseeds: [1]\n", "sweep.yaml:1: base: experiment file"),
     ("nothing", "base: {base}\n", "nothing to sweep"),
     ("bad_value", "base: {base}\ngrid: {{loops.0.sampling.period: [0.01, -1]}}\n",
-     "variant v001-loops.0.sampling.period=-1: loops.0.sampling.period=-1: loops.0.sampling.period: expected a number > 0"),
+     "variant v001-loops.0.sampling.period=-1: loops.0.sampling.period=-1: loops.0.sampling.period: expected a time in seconds > 0"),
     ("bad_path", "base: {base}\nvariants: [{{loops.3.sampling.period: 0.01}}]\n", "variant v000-loops.3.sampling.period=0.01"),
     ("plot_x", "base: {base}\nseeds: [1, 2]\nplot: {{x: network.delay}}\n", "plot.x 'network.delay' is not swept"),
     ("plot_y", "base: {base}\nseeds: [1, 2]\nplot: {{x: seed, y: speed}}\n", "sweep.yaml:3: plot.y: expected one of"),

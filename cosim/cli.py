@@ -16,6 +16,7 @@ from cosim.errors import ConfigError, CosimError
 
 
 def _run(args: argparse.Namespace) -> int:
+    from cosim.output.report import missing_lines
     from cosim.scenario.loading import check_network, load_experiment
     from cosim.run import run_experiment
 
@@ -50,9 +51,11 @@ def _run(args: argparse.Namespace) -> int:
         print(f"{experiment.name}: {experiment.duration:g} s simulated in {wall:.2f} s wall -> {out}/")
         print(f"{'loop':<12} {'track err':>10} {'T [s]':>9} {'delay [s]':>10} {'loss':>7}")
         for lp in report["loops"]:
-            f = lambda x, s: "-" if x is None else format(x, s)
+            f = lambda x, s: "n/a".rjust(int(s.split(".")[0])) if x is None else format(x, s)
             print(f"{lp['name']:<12} {f(lp['tracking_error'], '10.4g')} {f(lp['sampling_time'], '9.4g')} "
                   f"{f(lp['delay'], '10.4g')} {f(lp['loss'], '7.2%')}")
+        for line in missing_lines(report):  # n/a: why
+            print(line)
         u = report["network"]["utilization"]
         print(f"channel utilization {u:.1%}" if u is not None else "")
         adaptation = report.get("adaptation")
@@ -262,6 +265,8 @@ def _sweep(args: argparse.Namespace) -> int:
             print(f"  {r['name']}: {r['status']}: {r['error']}")
         for path in result.files:
             print(f"  {path}")
+        if result.no_plot:
+            print(f"  no sweep.png: {result.no_plot}")
     if result.interrupted:
         print(f"cosim: interrupted; finished variants stay in {result.out}/ (run again to resume)", file=sys.stderr)
         return 130

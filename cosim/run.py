@@ -177,7 +177,7 @@ def build(experiment: Experiment, pairs: list[tuple[FMUModel, FMUModel]], trace:
         d = loop.plant.disturbance
         noise = WhiteNoise(d.psd, d.bursts, rng(experiment.seed, STREAM_DISTURBANCE, i)) if d is not None else None
         reference = loop_reference(experiment, plant_ep, plant_model)
-        record = LoopRecord(loop.name, metrics_from=experiment.reference.period, breaks=breaks)
+        record = LoopRecord(loop.name, metrics_from=experiment.metrics_from, breaks=breaks)
         records.append(record)
         write = None
         if trace is not None:

@@ -78,7 +78,7 @@ def closed_loop(cl: ContinuousLoop):
 
 def tracking_error(experiment, i: int, points_per_period: int = 400) -> float:
     """Mean |r − y| over [metrics_from, duration] of loop ``i``'s continuous closed loop
-    (``metrics_from`` = the reference period, as the run's report)."""
+    (``metrics_from``: ``metrics.from``, else the reference period, as the run's report)."""
     import control as ct
 
     from cosim.federates.signals import loop_reference
@@ -96,7 +96,7 @@ def tracking_error(experiment, i: int, points_per_period: int = 400) -> float:
     ref = loop_reference(experiment, resolve_loop(experiment.loops[i], f"loops.{i}")[0])
     if ref.per_sample:
         raise ConfigError("reference.form: the continuous loop needs a time-based reference (form: time)")
-    duration, start = experiment.duration, experiment.reference.period
+    duration, start = experiment.duration, experiment.metrics_from
     dt = experiment.reference.period / points_per_period
     t = np.arange(0.0, duration + dt / 2, dt)
     p = cl.plant

@@ -27,6 +27,7 @@ from cosim.output.plots import PLOTS, Timelines, first_burst
 from cosim.output.report import build_report, report_header, write_report
 from cosim.output.trace import LOOP_TOPIC, STATS_TOPIC, STATUS_TOPIC
 from cosim.output.trace_network import open_trace, recorded_experiment
+from cosim.scenario.experiment import metrics_from
 
 ADAPTATION_LOOPS_TOPIC = "/adaptation/loops"
 
@@ -40,7 +41,7 @@ def read_trace(path: str | Path) -> tuple[dict, list[LoopRecord], dict, dict, Ti
         experiment = recorded_experiment(reader, path, "trace")
         network = experiment["network"]
         breaks = event_instants(network, experiment["duration"]) if network["kind"] in ("packet", "ns3") else []
-        records = {LOOP_TOPIC.format(lp["name"]): LoopRecord(lp["name"], metrics_from=experiment["reference"]["period"],
+        records = {LOOP_TOPIC.format(lp["name"]): LoopRecord(lp["name"], metrics_from=metrics_from(experiment),
                                                              breaks=breaks)
                    for lp in experiment["loops"]}
         timelines = Timelines()

@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from cosim.federates.loop import LoopRecord
+from cosim.scenario.experiment import metrics_from
 
 if TYPE_CHECKING:
     from cosim.output.plots import Timelines
@@ -59,7 +60,7 @@ def report_header(resolved: dict) -> dict[str, Any]:
     also the trace's metadata ``experiment.resolved``): the same dict in the run and the replay."""
     net = resolved["network"]
     return {"experiment": resolved["name"], "seed": resolved["seed"], "duration": resolved["duration"],
-            "metrics_from": resolved["reference"]["period"], "capacity": net["capacity"], "packet_size": net["packet_size"]}
+            "metrics_from": metrics_from(resolved), "capacity": net["capacity"], "packet_size": net["packet_size"]}
 
 
 def build_report(header: dict, records: list[LoopRecord], stats: dict, simulated: float, status: str,
@@ -80,14 +81,18 @@ def build_report(header: dict, records: list[LoopRecord], stats: dict, simulated
         lost = sum(sum(f["dropped_by_reason"].values()) for f in mine)
         # the median over the second half, of the samples the record kept (all, or every stride-th)
         half = [T for t, T in zip(rec.t, rec.T) if t >= simulated / 2] or rec.T
-        loops.append({
+        loop = {
             "name": rec.name,
             "tracking_error": _num(rec.tracking_error),
             "sampling_time": _num(float(np.median(half))) if half else None,
             "delay": _num(math.fsum(f["delay_sum"] for f in mine) / delivered) if delivered else None,
             "loss": _num(lost / sent) if sent else None,
             "samples": rec.samples,
-        })
+        }
+        why = _why_missing(loop, rec, header["metrics_from"], simulated, sent, delivered)
+        if why:
+            loop["missing"] = why
+        loops.append(loop)
     capacity = header["capacity"]
     bits = 8 * header["packet_size"] * sum(f["sent"] for f in flows)
     extra = {k: v for k, v in stats.items() if k not in ("t", "kind", "flows", "events")}
@@ -116,6 +121,41 @@ def build_report(header: dict, records: list[LoopRecord], stats: dict, simulated
     if models:  # third-party plants: the operating point and the linear model they ran with
         report["models"] = models
     return report
+
+
+METRIC_LABELS = {"tracking_error": "tracking error", "sampling_time": "sampling time", "delay": "delay", "loss": "loss"}
+
+
+def _why_missing(loop: dict, rec: LoopRecord, start: float, simulated: float, sent: int, delivered: int) -> dict[str, str]:
+    """Per metric the loop has no value for, why (the report's ``missing``)."""
+    why = {}
+    if loop["tracking_error"] is None:
+        if simulated <= start:
+            why["tracking_error"] = (f"run shorter than the metrics window: it starts at {start:g} s, the run ends at "
+                                     f"{simulated:g} s (metrics.from sets the start)")
+        elif rec.time > 0:
+            why["tracking_error"] = "not finite: the loop diverged"
+        else:
+            why["tracking_error"] = f"no sampling instant after the metrics window's start ({start:g} s)"
+    if loop["sampling_time"] is None:
+        why["sampling_time"] = "no sampling instant was recorded"
+    if loop["delay"] is None:
+        why["delay"] = "no packets sent" if not sent else f"no packet delivered of {sent} sent"
+    if loop["loss"] is None:
+        why["loss"] = "no packets sent"
+    return why
+
+
+def missing_lines(report: dict[str, Any]) -> list[str]:
+    """``metric: why`` for the metrics the report lacks, one line per reason (naming the
+    loops unless it is every loop's)."""
+    names = [lp["name"] for lp in report["loops"]]
+    reasons: dict[tuple[str, str], list[str]] = {}
+    for lp in report["loops"]:
+        for metric, why in (lp.get("missing") or {}).items():
+            reasons.setdefault((metric, why), []).append(lp["name"])
+    return [f"{METRIC_LABELS.get(metric, metric)}" + ("" if who == names else f" ({', '.join(who)})") + f": {why}"
+            for (metric, why), who in reasons.items()]
 
 
 def event_summary(events: list[dict], flows: list[dict], records: list[LoopRecord], simulated: float) -> list[dict]:
@@ -167,8 +207,12 @@ def report_markdown(report: dict[str, Any]) -> str:
         "|---|---:|---:|---:|---:|---:|",
     ]
     for lp in report["loops"]:
-        lines.append(f"| {lp['name']} | {_fmt(lp['tracking_error'])} | {_fmt(lp['sampling_time'])} | "
-                     f"{_fmt(lp['delay'])} | {_fmt(lp['loss'], '.2%')} | {lp['samples']} |")
+        na = lambda x, spec=".4g": "n/a" if x is None else format(x, spec)  # why: below the table
+        lines.append(f"| {lp['name']} | {na(lp['tracking_error'])} | {na(lp['sampling_time'])} | "
+                     f"{na(lp['delay'])} | {na(lp['loss'], '.2%')} | {lp['samples']} |")
+    gaps = missing_lines(report)
+    if gaps:
+        lines += ["", "Not measured:", ""] + [f"- {line}" for line in gaps]
     lines += ["", "| flow | src → dst | sent | delivered | dropped | delay mean [s] | p95 [s] | max [s] |",
               "|---|---|---:|---:|---:|---:|---:|---:|"]
     for f in net["flows"]:

@@ -184,7 +184,7 @@ def _walk(loc: list, raw: Any, model: Any) -> tuple[Any, Any]:
                 node = None
         if isinstance(key, int):
             continue
-        info = getattr(model, "model_fields", {}).get(key)
+        info = _fields(model).get(key)
         if info is None:
             return None, None
         model = _model_of(info.annotation, node)
@@ -192,7 +192,12 @@ def _walk(loc: list, raw: Any, model: Any) -> tuple[Any, Any]:
 
 
 def _known_fields(parent: list, raw: dict, model: Any = None) -> list[str]:
-    return list(getattr(_walk(parent, raw, model or Experiment)[0], "model_fields", {}))
+    return list(_fields(_walk(parent, raw, model or Experiment)[0]))
+
+
+def _fields(model: Any) -> dict[str, Any]:
+    """A model's fields by the keys a file uses (the alias, e.g. ``from``, where there is one)."""
+    return {info.alias or name: info for name, info in getattr(model, "model_fields", {}).items()}
 
 
 def _model_of(annotation: Any, node: Any) -> Any:

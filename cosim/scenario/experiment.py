@@ -523,6 +523,20 @@ class Adaptation(Strict):
         return {True: "on", False: "off"}.get(v, v) if isinstance(v, bool) else v  # YAML 1.1 reads on/off as booleans
 
 
+class Metrics(Strict):
+    """Where the report's metrics start: ``from`` seconds into the run (default: one period
+    of the reference, the start-up left out). The tracking error averages over [from, end]."""
+
+    model_config = ConfigDict(serialize_by_alias=True)
+    from_: NonNegativeSeconds | None = Field(None, alias="from")
+
+
+def metrics_from(resolved: dict) -> float:
+    """The start of the metrics window of an experiment's JSON dump (``model_dump(mode="json")``)."""
+    start = (resolved.get("metrics") or {}).get("from")
+    return start if start is not None else resolved["reference"]["period"]
+
+
 class Experiment(Strict):
     name: Name
     duration: Seconds
@@ -532,6 +546,12 @@ class Experiment(Strict):
     network: Network
     trace: Trace = Trace()
     adaptation: Adaptation = Adaptation()
+    metrics: Metrics = Metrics()
+
+    @property
+    def metrics_from(self) -> float:
+        """When the report's metrics start [s]: ``metrics.from``, else one reference period."""
+        return self.metrics.from_ if self.metrics.from_ is not None else self.reference.period
 
     @model_validator(mode="after")
     def _adaptive_needs_packet_network(self) -> "Experiment":

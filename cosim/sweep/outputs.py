@@ -98,13 +98,36 @@ def write_outputs(result: SweepResult) -> list[Path]:
     md = [f"# Sweep {s.name}", "", f"Base `{s.base.name}`, {len(s.variants)} variants ({counts}).", "",
           "| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
     md += ["| " + " | ".join(_cell(r.get(k)) for k in columns) + " |" for r in rows]
-    _atomic_text(files[1], "\n".join(md) + "\n")
     png = result.out / "sweep.png"
     if plot_sweep(result, png):
         files.append(png)
+        result.no_plot = None
     else:
         png.unlink(missing_ok=True)  # a figure of an earlier sweep would mislead
+        result.no_plot = why_no_plot(result)
+        md += ["", f"No sweep.png: {result.no_plot}."]
+    _atomic_text(files[1], "\n".join(md) + "\n")
     return files
+
+
+def why_no_plot(result: SweepResult) -> str:
+    """Why :func:`plot_sweep` had nothing to plot: no variant completed, or none has the
+    metric (with the reason its reports give, e.g. runs shorter than the metrics window)."""
+    y_key = result.sweep.plot_y
+    done = [r for r in result.records if r["status"] == "completed"]
+    if not done:
+        return "no variant completed"
+    reasons: dict[str, int] = {}
+    for record in done:
+        report = _report(result.out / record["name"]) or {}
+        for lp in report.get("loops", []):
+            why = (lp.get("missing") or {}).get(y_key)
+            if why:
+                reasons[why] = reasons.get(why, 0) + 1
+    label = y_key.replace("_", " ")
+    if not reasons:
+        return f"no completed variant has a {label}"
+    return f"no completed variant has a {label}: {max(reasons, key=reasons.get)}"
 
 
 def _mean_metric(result: SweepResult, record: dict[str, Any], metric: str) -> float | None:

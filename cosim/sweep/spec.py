@@ -100,6 +100,7 @@ class SweepResult:
     records: list[dict[str, Any]]  # per variant: variant.json's content plus `skipped`, `again` (what changed)
     files: list[Path] = field(default_factory=list)
     interrupted: bool = False
+    no_plot: str | None = None  # why there is no sweep.png
 
     def count(self, status: str) -> int:
         return sum(r["status"] == status for r in self.records)

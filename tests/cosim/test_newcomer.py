@@ -80,3 +80,44 @@ def test_error_messages_name_the_allowed_forms_and_units(override, message, caps
     assert code == 2 and len(err.splitlines()) == 1, err
     assert err.strip() == f"cosim: error: --set {override}: {message}"
     assert "literal[" not in err and "constrained-" not in err and "keys)" not in err
+
+
+# ---------------------------------------------------------------- reasons instead of blanks
+
+
+def test_a_run_shorter_than_the_metrics_window_says_why_it_has_no_tracking_error(tmp_path, capsys):
+    out = tmp_path / "run"
+    code = main(["run", str(EXPERIMENTS / "single_hop.yaml"), "--duration", "5", "--set", "trace.level=off",
+                 "--out", str(out)])
+    printed = capsys.readouterr().out
+    why = "run shorter than the metrics window: it starts at 20 s, the run ends at 5 s (metrics.from sets the start)"
+    assert code == 0
+    assert f"tracking error: {why}" in printed.splitlines()  # once, for every loop
+    report = json.loads((out / "report.json").read_text())
+    assert all(lp["tracking_error"] is None and lp["missing"] == {"tracking_error": why} for lp in report["loops"])
+    assert f"- tracking error: {why}" in (out / "report.md").read_text()
+
+
+def test_metrics_from_sets_the_window(tmp_path):
+    exp, _ = load_experiment(IDEAL, ["duration=2", "trace.level=off", "metrics.from=1"])
+    assert exp.metrics_from == 1 and exp.reference.period == 20
+    from cosim.run import run_experiment
+
+    report = run_experiment(exp, tmp_path / "run", progress=False, plots=False)
+    assert report["metrics_from"] == 1
+    assert report["loops"][0]["tracking_error"] is not None and "missing" not in report["loops"][0]
+    default, _ = load_experiment(IDEAL)
+    assert default.metrics_from == default.reference.period  # the rule without metrics.from
+
+
+def test_a_sweep_of_short_variants_says_why_it_drew_no_plot(tmp_path, capsys):
+    sweep = tmp_path / "short.yaml"
+    sweep.write_text(f"name: short\nbase: {IDEAL}\nset: {{duration: 1, trace.level: 'off'}}\n"
+                     "grid: {loops.*.sampling.period: [0.05, 0.1]}\n")
+    code = main(["sweep", str(sweep), "--workers", "1", "--out", str(tmp_path / "out")])
+    printed = capsys.readouterr().out
+    why = ("no sweep.png: no completed variant has a tracking error: run shorter than the metrics window: "
+           "it starts at 20 s, the run ends at 1 s (metrics.from sets the start)")
+    assert code == 0 and not (tmp_path / "out" / "sweep.png").exists()
+    assert f"  {why}" in printed.splitlines()
+    assert why.replace("no sweep.png", "No sweep.png") in (tmp_path / "out" / "sweep.md").read_text()

@@ -17,6 +17,7 @@ from cosim.errors import ConfigError, CosimError
 
 def _run(args: argparse.Namespace) -> int:
     from cosim.output.report import missing_lines
+    from cosim.scenario import budget
     from cosim.scenario.loading import check_network, load_experiment
     from cosim.run import run_experiment
 
@@ -29,6 +30,9 @@ def _run(args: argparse.Namespace) -> int:
     experiment, _ = load_experiment(args.experiment, overrides, force=args.force)
     text = Path(args.experiment).read_text(encoding="utf-8")
     check_network(experiment, args.experiment, text, overrides)
+    notice = budget.long_run_notice(budget.estimate(experiment))
+    if notice:  # before the first step, even with -q: the user can still stop and shorten it
+        print(f"cosim: {notice}", file=sys.stderr, flush=True)
     out = Path(args.out) if args.out else Path("runs") / experiment.name
     live = None
     if args.live:

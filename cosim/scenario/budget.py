@@ -5,8 +5,10 @@ the sampling instants, packet transmissions (per hop), nodes and links, and from
 wall time, the peak memory and the trace size of a run. :func:`check` refuses an
 experiment beyond :data:`MAX_WALL`, :data:`MAX_MEMORY` or :data:`MAX_TRACE` with one
 :class:`~cosim.errors.ConfigError` line giving the estimate (``cosim run --force`` runs it
-anyway). The loader calls it (:func:`cosim.scenario.loading.parse_experiment`), so ``cosim run``,
-``cosim network`` and every sweep variant are checked before anything is loaded or written.
+anyway), and :func:`long_run_notice` is the line ``cosim run`` prints before a run of
+more than about a minute. The loader calls :func:`check`
+(:func:`cosim.scenario.loading.parse_experiment`), so ``cosim run``, ``cosim network`` and
+every sweep variant are checked before anything is loaded or written.
 
 The costs are the project's measured ones (README "Performance" and "Scale", 2-core
 machine): ≈ 28 µs per sampling instant of one loop over the ideal network (two FMU steps,
@@ -47,6 +49,7 @@ PER_CONFLICT_PAIR_WALL = 1e-6     # s per pair of links: max-weight's conflict g
 PER_CONFLICT_PAIR_MEMORY = 100.0  # bytes per pair of links
 TRACE_PER_INSTANT = 75.0    # bytes of trace.mcap per loop and instant (level signals)
 TRACE_PER_PACKET_HOP = 120.0  # bytes more per packet and hop at level packets
+LONG_RUN = 60.0             # s of estimated wall time from which a run says so before it starts
 
 
 @dataclass
@@ -266,6 +269,16 @@ def problem(est: Estimate) -> tuple[tuple, str] | None:
         return ("trace", "level"), (f"needs {est.summary()}: a trace of ≈ {_bytes(est.trace)} (limit {_bytes(MAX_TRACE)}); "
                                     f"set trace.level lower or {FORCE_HINT}")
     return None
+
+
+def long_run_notice(est: Estimate) -> str | None:
+    """One line for a run estimated to take more than about a minute (:data:`LONG_RUN`),
+    None for a shorter one."""
+    wall = est.wall_time
+    if wall <= LONG_RUN:
+        return None
+    return (f"this run is estimated at ≈ {_duration(wall)} wall ({est.summary()}; mostly {_biggest(est.wall)}); "
+            f"Ctrl-C stops it with a partial report")
 
 
 def check(experiment, filename: str = "<string>", root: Any = None, overrides=()) -> Estimate:

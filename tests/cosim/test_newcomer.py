@@ -121,3 +121,32 @@ def test_a_sweep_of_short_variants_says_why_it_drew_no_plot(tmp_path, capsys):
     assert code == 0 and not (tmp_path / "out" / "sweep.png").exists()
     assert f"  {why}" in printed.splitlines()
     assert why.replace("no sweep.png", "No sweep.png") in (tmp_path / "out" / "sweep.md").read_text()
+
+
+# ---------------------------------------------------------------- a long run says so
+
+
+def test_a_run_of_more_than_a_minute_says_so_before_it_starts(tmp_path, capsys, monkeypatch):
+    import cosim.run
+
+    started = []
+
+    def run_experiment(*args, **kwargs):  # stands in for the hour-long run: stopped at once
+        started.append(capsys.readouterr().err)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cosim.run, "run_experiment", run_experiment)
+    code = main(["run", str(EXPERIMENTS / "single_hop.yaml"), "--set", "duration=60000", "-q", "--out", str(tmp_path / "o")])
+    assert code == 130 and len(started) == 1
+    notice = started[0].splitlines()  # printed before the run began, under -q too
+    assert len(notice) == 1 and notice[0].startswith("cosim: this run is estimated at ≈ ") and " min wall (" in notice[0]
+
+
+def test_the_long_run_notice_is_for_runs_over_about_a_minute():
+    from cosim.scenario import budget
+
+    short, _ = load_experiment(EXPERIMENTS / "single_hop.yaml")
+    long, _ = load_experiment(EXPERIMENTS / "single_hop.yaml", ["duration=60000"])
+    assert budget.estimate(short).wall_time < budget.LONG_RUN < budget.estimate(long).wall_time
+    assert budget.long_run_notice(budget.estimate(short)) is None
+    assert "Ctrl-C stops it" in budget.long_run_notice(budget.estimate(long))

@@ -277,6 +277,14 @@ def _sweep(args: argparse.Namespace) -> int:
     return 1 if result.failed else 0
 
 
+def _schema(args: argparse.Namespace) -> int:
+    from cosim.scenario.schema import experiment_schema, schema_text
+    from cosim.sweep.spec import sweep_schema
+
+    sys.stdout.write(schema_text(sweep_schema() if args.sweep else experiment_schema()))
+    return 0
+
+
 def _inspect(args: argparse.Namespace) -> int:
     import json
 
@@ -361,6 +369,10 @@ def parser() -> argparse.ArgumentParser:
     swp.add_argument("-q", "--quiet", action="store_true", help="no progress, no summary")
     swp.add_argument("--force", action="store_true", help="run variants even if their resource estimate is over the limits")
     swp.set_defaults(func=_sweep)
+
+    sch = sub.add_parser("schema", help="the experiment file's JSON Schema (as schema/experiment.json), for editors and validators")
+    sch.add_argument("--sweep", action="store_true", help="the sweep file's instead (as schema/sweep.json)")
+    sch.set_defaults(func=_schema)
 
     ins = sub.add_parser("inspect", help="a third-party FMU's interfaces and variables, and a YAML endpoint for it")
     ins.add_argument("fmu", help="path to an .fmu (FMI 2 or 3)")

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../schema/experiment.json
 # Multi-hop scenario of the paper (Sec. VI-B2): 12 nodes in a 3 x 4 grid, 200 m apart, so
 # that with 250 m ranges only horizontal and vertical neighbours hear each other (the
 # diagonal is 283 m). Plants and controllers sit at the edges; each pair talks across the

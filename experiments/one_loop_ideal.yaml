@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../schema/experiment.json
 # One robot joint and its PI controller over an ideal network (no delay, no loss): what is
 # left of the tracking error is the discretization's. Shrink the sampling period to watch
 # it approach the continuous-time loop.

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../schema/experiment.json
 # Single-hop scenario of the paper (Sec. VI-B1): three robot joints, each controlled by a
 # passive PI controller on its own node; six nodes all within range of each other, on the
 # packet-level network (2 Mbit/s, 260-byte packets, 250 m ranges).

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../schema/experiment.json
 # Single-hop scenario of the paper (Sec. VI-B1): three robot joints, each controlled by a
 # passive PI controller on its own node; six nodes in range of each other.
 # On the `fixed` network (constant delay, no contention): the comparison case for the

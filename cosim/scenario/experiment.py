@@ -538,6 +538,11 @@ def metrics_from(resolved: dict) -> float:
 
 
 class Experiment(Strict):
+    """An experiment file: loops of plant and controller (or ``generate:`` for many) over one
+    network, run for ``duration`` s from ``seed``; ``reference`` is what the plants follow,
+    ``trace`` what goes to trace.mcap, ``adaptation`` the cross-layer algorithm's
+    parameters, ``metrics`` where the report's metrics start."""
+
     name: Name
     duration: Seconds
     seed: Annotated[int, Field(ge=0)] = 0

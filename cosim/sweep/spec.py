@@ -28,6 +28,8 @@ class _Strict(BaseModel):
 
 
 class Plot(_Strict):
+    """``sweep.png``: the metric ``y`` (mean over loops) against the swept path ``x``."""
+
     x: str
     y: Literal[METRICS] = "tracking_error"
 
@@ -36,6 +38,11 @@ Overrides = dict[Annotated[str, Field(min_length=1)], Any]
 
 
 class SweepFile(_Strict):
+    """A sweep file: the ``base`` experiment (a path relative to this file), overrides for
+    every variant (``set``), the varied ones — the cartesian product of ``grid``, crossed
+    with the list of ``variants`` — and ``seeds``; paths are dotted, ``*`` for every element
+    (``loops.*.sampling.period``)."""
+
     base: str
     name: Annotated[str, Field(min_length=1)] | None = None
     set: Overrides = Field(default_factory=dict)
@@ -71,6 +78,13 @@ class SweepFile(_Strict):
         if self.seeds is not None and "seed" not in keys:
             keys.append("seed")
         return keys
+
+
+def sweep_schema() -> dict[str, Any]:
+    """The sweep file's JSON Schema (``cosim schema --sweep``)."""
+    from cosim.scenario.schema import DIALECT
+
+    return {"$schema": DIALECT, **SweepFile.model_json_schema()}
 
 
 @dataclass

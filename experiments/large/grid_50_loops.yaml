@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../../schema/experiment.json
 # 50 loops on a 10 x 10 grid, 200 m apart (with 250 m ranges only horizontal and vertical
 # neighbours hear each other): every node hosts one endpoint, each plant two hops from its
 # controller, so every flow is relayed once; 802.11 DCF, fixed sampling at 0.1 s. Every

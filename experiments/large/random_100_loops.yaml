@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../../schema/experiment.json
 # 100 loops on a random geometric network: 250 nodes uniform in a 2.5 km square with 250 m
 # ranges (mean degree about 7); each plant 1 to 3 hops from its controller, at most one
 # endpoint per node; 802.11 DCF, fixed sampling at 0.2 s. Every third plant gets the

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../../schema/experiment.json
 # Paper reproduction (Sec. VI). The 12-node grid, optimal delay requirements: Table III,
 # Fig. 9a. Reference sin(2πt/20 s), not the paper's 80 samples per period (1 s at T = 12.5
 # ms): the Sec. VI loop's bandwidth is 0.53 Hz, so at 1 Hz even the continuous loop errs by

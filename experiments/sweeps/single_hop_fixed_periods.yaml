@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../../schema/sweep.json
 # The fixed-delay single-hop experiment over sampling periods and network delays, three
 # seeds each: `cosim sweep experiments/sweeps/single_hop_fixed_periods.yaml --workers 2`.
 name: single_hop_fixed_periods

@@ -35,7 +35,7 @@ def refusal(text, overrides=()):
 
 def test_microsecond_sampling_for_an_hour_is_refused_with_the_estimate():
     message = refusal(MICROSECOND)
-    assert message.startswith("exp.yaml:5: duration: needs ≈ 3.6e+09 sampling instants: ≈ 28 h wall, "
+    assert message.startswith("exp.yaml:6: duration: needs ≈ 3.6e+09 sampling instants: ≈ 28 h wall, "
                               "mostly ≈ 28 µs per instant (limit 24 h)"), message
 
 
@@ -86,7 +86,7 @@ def test_cli_force_reaches_the_run(tmp_path, monkeypatch, capsys):
     path.write_text(MICROSECOND)
     assert main(["run", str(path), "--out", str(tmp_path / "out"), "-q"]) == 2
     err = capsys.readouterr().err
-    assert err.startswith(f"cosim: error: {path}:5: duration: needs ≈ 3.6e+09 sampling instants") and err.count("\n") == 1
+    assert err.startswith(f"cosim: error: {path}:6: duration: needs ≈ 3.6e+09 sampling instants") and err.count("\n") == 1
     calls = []
 
     def fake_run(experiment, out, **kw):  # not the hours-long run itself: that the check let it through

@@ -34,14 +34,14 @@ def test_single_hop_has_the_paper_parameters():
 
 
 @pytest.mark.parametrize("old,new,expected", [
-    ("period: 0.0125}", "perod: 0.0125}", "exp.yaml:24: loops.0.sampling: unknown key 'perod' (did you mean 'period'?)"),
-    ("duration: 180 ", "duration: -3 ", "exp.yaml:6: duration: expected a time in seconds > 0"),
-    ("delay: 0.005", "delay: fast", "exp.yaml:14: network.delay: expected a time in seconds, got 'fast'"),
-    ("kind: fixed", "kind: wifi", "exp.yaml:13: network.kind: expected 'fixed', 'ideal', 'ns3' or 'packet', got 'wifi'"),
+    ("period: 0.0125}", "perod: 0.0125}", "exp.yaml:25: loops.0.sampling: unknown key 'perod' (did you mean 'period'?)"),
+    ("duration: 180 ", "duration: -3 ", "exp.yaml:7: duration: expected a time in seconds > 0"),
+    ("delay: 0.005", "delay: fast", "exp.yaml:15: network.delay: expected a time in seconds, got 'fast'"),
+    ("kind: fixed", "kind: wifi", "exp.yaml:14: network.kind: expected 'fixed', 'ideal', 'ns3' or 'packet', got 'wifi'"),
     ("name: loop2", "name: loop1", "loops: duplicate loop name 'loop1'"),
-    ("loss: 0.0", "loss: 1.5", "exp.yaml:15: network.loss: expected a number < 1"),
+    ("loss: 0.0", "loss: 1.5", "exp.yaml:16: network.loss: expected a number < 1"),
     ("policy: fixed", "policy: sometimes", "loops.0.sampling.policy: expected 'fixed' or 'adaptive', got 'sometimes'"),
-    ("loops:", "loops: [", "exp.yaml:21: invalid YAML"),
+    ("loops:", "loops: [", "exp.yaml:22: invalid YAML"),
     ("seed: 1", "seed: !!python/object/apply:os.system ['true']", "invalid YAML"),
 ])
 def test_bad_fields_give_one_line_with_file_line_and_field(old, new, expected):
@@ -71,8 +71,8 @@ def test_missing_file(tmp_path):
 
 
 @pytest.mark.parametrize("old,new,expected", [
-    ("seed: 1\n", "seed: 1\nseed: 2\n", "exp.yaml:8: invalid YAML: duplicate key 'seed' (first at line 7)"),
-    ("name: single_hop_fixed", "name: ../out", "exp.yaml:5: name: expected a name without '/'"),
+    ("seed: 1\n", "seed: 1\nseed: 2\n", "exp.yaml:9: invalid YAML: duplicate key 'seed' (first at line 8)"),
+    ("name: single_hop_fixed", "name: ../out", "exp.yaml:6: name: expected a name without '/'"),
     ("seed: 1", "seed: &a [*a]", "invalid YAML"),
     ("seed: 1", "seed: 1" + "0" * 5000, "exp.yaml: invalid YAML: Exceeds the limit (4300 digits)"),
     ("packet_size: 260", "packet_size: 70000", "network.packet_size: expected a size in bytes <= 65535"),

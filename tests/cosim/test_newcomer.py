@@ -5,17 +5,109 @@ and error messages in the file's own terms."""
 from __future__ import annotations
 
 import json
+import os
+import re
 from pathlib import Path
 
+import jsonschema
 import pytest
+import yaml
+from pydantic import ValidationError
 
 from cosim.cli import main
-from cosim.scenario.experiment import Wave
+from cosim.scenario.experiment import Experiment, Wave
 from cosim.scenario.loading import load_experiment, parse_experiment
 
 ROOT = Path(__file__).resolve().parents[2]
 EXPERIMENTS = ROOT / "experiments"
 IDEAL = EXPERIMENTS / "one_loop_ideal.yaml"
+CORPUS = ROOT / "tests" / "bad_experiments"
+BUNDLED = sorted(EXPERIMENTS.rglob("*.yaml"))
+SWEEPS = [p for p in BUNDLED if p.parent.name == "sweeps"]
+
+
+# ---------------------------------------------------------------- the schema
+
+
+def schema(name: str) -> dict:
+    return json.loads((ROOT / "schema" / name).read_text())
+
+
+class Yaml12(yaml.SafeLoader):
+    """YAML as an editor reads it (1.2): ``2.0e6`` is a number, not PyYAML's 1.1 string."""
+
+
+Yaml12.add_implicit_resolver("tag:yaml.org,2002:float", re.compile(r"^[-+]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)[eE][-+]?[0-9]+$"),
+                             list("-+0123456789."))
+
+
+def read(path: Path):
+    return yaml.load(path.read_text(), Loader=Yaml12)
+
+
+@pytest.mark.parametrize("argv,name", [([], "experiment.json"), (["--sweep"], "sweep.json")])
+def test_the_committed_schemas_are_what_cosim_schema_prints(argv, name, capsys):
+    assert main(["schema", *argv]) == 0
+    printed = capsys.readouterr().out
+    assert printed == (ROOT / "schema" / name).read_text(), f"schema/{name} is stale: cosim schema {' '.join(argv)} > schema/{name}"
+    jsonschema.Draft202012Validator.check_schema(json.loads(printed))
+
+
+def test_the_schema_carries_the_docs_and_units():
+    s = schema("experiment.json")
+    assert s["description"].startswith("An experiment file")
+    assert s["$defs"]["Sampling"]["description"].startswith("How the loop's sampling time")
+    assert s["properties"]["duration"]["unit"] == "s" and s["properties"]["duration"]["description"] == "in seconds"
+    assert s["$defs"]["PacketNetwork"]["properties"]["tx_range"]["unit"] == "m"
+    assert "from" in s["$defs"]["Metrics"]["properties"]
+
+
+@pytest.mark.parametrize("path", BUNDLED, ids=lambda p: str(p.relative_to(EXPERIMENTS)))
+def test_every_bundled_file_names_its_schema_and_passes_it(path):
+    name = "sweep.json" if path in SWEEPS else "experiment.json"
+    first = path.read_text().splitlines()[0]
+    assert first == f"# yaml-language-server: $schema={os.path.relpath(ROOT / 'schema' / name, path.parent)}"
+    jsonschema.validate(read(path), schema(name))
+
+
+# the error kinds a JSON Schema can express: types, bounds, literals, keys, patterns, sizes
+# (not finiteness, the references between fields or what the loader checks beyond the schema)
+SCHEMA_KINDS = {"extra_forbidden", "literal_error", "union_tag_invalid", "greater_than", "greater_than_equal", "less_than",
+                "less_than_equal", "float_parsing", "float_type", "int_parsing", "int_type", "int_from_float",
+                "bool_parsing", "bool_type", "string_type", "dict_type", "model_type", "model_attributes_type", "list_type",
+                "tuple_type", "too_short", "too_long", "string_too_short", "string_too_long", "string_pattern_mismatch"}
+
+
+def schema_errors() -> list[str]:
+    """The corpus files whose every validation error is one of SCHEMA_KINDS."""
+    names = []
+    for path in sorted(CORPUS.glob("*.yaml")):
+        if path.name.startswith("syntax_") or path.name == "expected.yaml":
+            continue  # the YAML reader's refusals, before any schema
+        raw = yaml.safe_load(path.read_text())
+        if not isinstance(raw, dict) or "generate" in raw:
+            continue  # the generator's input is checked first, by its own model
+        try:
+            Experiment.model_validate(raw)
+        except ValidationError as e:
+            if {err["type"] for err in e.errors()} <= SCHEMA_KINDS:
+                names.append(path.name)
+    return names
+
+
+SCHEMA_ERRORS = schema_errors()
+
+
+def test_the_schema_errors_of_the_corpus_are_many_and_of_every_kind():
+    kinds = {name.split("_", 1)[0] for name in SCHEMA_ERRORS}
+    assert len(SCHEMA_ERRORS) >= 30 and {"unknown", "type", "range", "cap", "mac", "name"} <= kinds, SCHEMA_ERRORS
+
+
+@pytest.mark.parametrize("name", SCHEMA_ERRORS)
+def test_the_schema_rejects_what_the_loader_rejects_as_a_schema_error(name):
+    data = read(CORPUS / name)
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.validate(data, schema("experiment.json"))
 
 
 # ---------------------------------------------------------------- defaults

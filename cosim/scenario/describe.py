@@ -17,10 +17,10 @@ from cosim.scenario.locations import yaml_line
 # what each kind of pydantic error expected, as a phrase after "expected"; {noun} is the
 # field's kind of value: "a time in seconds", "an integer", "a number" ...
 _EXPECTED = {
-    "greater_than": "{noun} > {gt:g}",
-    "greater_than_equal": "{noun} >= {ge:g}",
-    "less_than": "{noun} < {lt:g}",
-    "less_than_equal": "{noun} <= {le:g}",
+    "greater_than": "{noun} > {gt}",
+    "greater_than_equal": "{noun} >= {ge}",
+    "less_than": "{noun} < {lt}",
+    "less_than_equal": "{noun} <= {le}",
     "float_parsing": "{noun}",
     "float_type": "{noun}",
     "float_from_int": "{noun}",
@@ -60,7 +60,7 @@ def describe(error: ValidationError, filename: str, root: yaml.Node | None, raw:
     model = model or Experiment
     errors = sorted(error.errors(), key=lambda e: e["type"] != "extra_forbidden")
     err = errors[0]
-    loc = _field_loc(err["loc"])
+    loc = _field_loc(err["loc"], raw)
     kind, msg = err["type"], err["msg"]
     field = ".".join(str(p) for p in loc) or "(top level)"
     info = _walk(loc, raw, model)[1]
@@ -82,9 +82,10 @@ def describe(error: ValidationError, filename: str, root: yaml.Node | None, raw:
         field = "network.kind"
     elif len(err["loc"]) > len(loc) and _MEMBER.match(str(err["loc"][-1])):
         # a union: one error per form the value could have taken
-        forms = [e for e in errors if _field_loc(e["loc"]) == loc and len(e["loc"]) > len(loc)]
+        forms = [e for e in errors if _field_loc(e["loc"], raw) == loc and len(e["loc"]) > len(loc)]
         phrases = [p for e in forms for p in (_literals(e) if e["type"] == "literal_error" else [_phrase(e, info)])]
-        text = f"expected {_or(phrases)}, got {_short(err.get('input'))}"
+        text = (f"expected {_or(phrases)}" if any(phrases) else msg.removeprefix("Value error, ")) + \
+            f", got {_short(err.get('input'))}"
     elif kind in _EXPECTED:
         text = f"expected {_phrase(err, info)}, got {_short(err.get('input'))}"
     else:
@@ -104,9 +105,20 @@ def describe(error: ValidationError, filename: str, root: yaml.Node | None, raw:
     return f"{where}: {field}: {text}"
 
 
-def _field_loc(loc: tuple) -> list:
-    """An error's location as the file's path: without the network's kind tag and the union members."""
-    return [p for i, p in enumerate(loc) if not _is_union_tag(loc, i) and not (isinstance(p, str) and _MEMBER.match(p))]
+def _field_loc(loc: tuple, raw: Any) -> list:
+    """An error's location as the file's path: without the network's kind tag and the union
+    members (unless the file has a key of that name there: a node called ``float``)."""
+    path, node = [], raw
+    for i, p in enumerate(loc):
+        is_key = isinstance(node, dict) and p in node
+        if not is_key and (_is_union_tag(loc, i) or (isinstance(p, str) and _MEMBER.match(p))):
+            continue
+        path.append(p)
+        try:
+            node = node[p]
+        except (KeyError, IndexError, TypeError):
+            node = None
+    return path
 
 
 def _literals(err: dict) -> list[str]:
@@ -119,7 +131,7 @@ def _phrase(err: dict, info: Any) -> str:
     kind = err["type"]
     if kind not in _EXPECTED:
         return ""
-    ctx = dict(err.get("ctx") or {})
+    ctx = {k: format(v, "g") if isinstance(v, float) else v for k, v in (err.get("ctx") or {}).items()}
     u = _unit_of(info)
     noun = _NOUNS[u] if u else ("an integer" if _is_int(info) else "a number")
     phrase = _EXPECTED[kind].format(noun=noun, **ctx)

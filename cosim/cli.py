@@ -316,7 +316,8 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--seed", type=int, help="override the experiment's seed")
     run.add_argument("--duration", type=float, help="override the simulated duration [s]")
     run.add_argument("--set", action="append", metavar="PATH=VALUE",
-                     help="override any field by its dotted path, e.g. loops.0.sampling.period=0.01 (repeatable)")
+                     help="override any field by its dotted path, e.g. loops.0.sampling.period=0.01; * for every "
+                          "element, e.g. loops.*.sampling.period=0.02 (repeatable)")
     run.add_argument("-q", "--quiet", action="store_true", help="no progress bar, no summary")
     run.add_argument("--force", action="store_true", help="run even if the estimated wall time, memory or trace size "
                      "exceeds the limits (24 h, 16 GB, 100 GB; cosim.scenario.budget)")

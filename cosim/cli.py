@@ -16,6 +16,8 @@ from cosim.errors import ConfigError, CosimError
 
 
 def _run(args: argparse.Namespace) -> int:
+    from cosim.output.report import missing_lines
+    from cosim.scenario import budget
     from cosim.scenario.loading import check_network, load_experiment
     from cosim.run import run_experiment
 
@@ -28,6 +30,9 @@ def _run(args: argparse.Namespace) -> int:
     experiment, _ = load_experiment(args.experiment, overrides, force=args.force)
     text = Path(args.experiment).read_text(encoding="utf-8")
     check_network(experiment, args.experiment, text, overrides)
+    notice = budget.long_run_notice(budget.estimate(experiment))
+    if notice:  # before the first step, even with -q: the user can still stop and shorten it
+        print(f"cosim: {notice}", file=sys.stderr, flush=True)
     out = Path(args.out) if args.out else Path("runs") / experiment.name
     live = None
     if args.live:
@@ -50,9 +55,11 @@ def _run(args: argparse.Namespace) -> int:
         print(f"{experiment.name}: {experiment.duration:g} s simulated in {wall:.2f} s wall -> {out}/")
         print(f"{'loop':<12} {'track err':>10} {'T [s]':>9} {'delay [s]':>10} {'loss':>7}")
         for lp in report["loops"]:
-            f = lambda x, s: "-" if x is None else format(x, s)
+            f = lambda x, s: "n/a".rjust(int(s.split(".")[0])) if x is None else format(x, s)
             print(f"{lp['name']:<12} {f(lp['tracking_error'], '10.4g')} {f(lp['sampling_time'], '9.4g')} "
                   f"{f(lp['delay'], '10.4g')} {f(lp['loss'], '7.2%')}")
+        for line in missing_lines(report):  # n/a: why
+            print(line)
         u = report["network"]["utilization"]
         print(f"channel utilization {u:.1%}" if u is not None else "")
         adaptation = report.get("adaptation")
@@ -262,10 +269,20 @@ def _sweep(args: argparse.Namespace) -> int:
             print(f"  {r['name']}: {r['status']}: {r['error']}")
         for path in result.files:
             print(f"  {path}")
+        if result.no_plot:
+            print(f"  no sweep.png: {result.no_plot}")
     if result.interrupted:
         print(f"cosim: interrupted; finished variants stay in {result.out}/ (run again to resume)", file=sys.stderr)
         return 130
     return 1 if result.failed else 0
+
+
+def _schema(args: argparse.Namespace) -> int:
+    from cosim.scenario.schema import experiment_schema, schema_text
+    from cosim.sweep.spec import sweep_schema
+
+    sys.stdout.write(schema_text(sweep_schema() if args.sweep else experiment_schema()))
+    return 0
 
 
 def _inspect(args: argparse.Namespace) -> int:
@@ -299,7 +316,8 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--seed", type=int, help="override the experiment's seed")
     run.add_argument("--duration", type=float, help="override the simulated duration [s]")
     run.add_argument("--set", action="append", metavar="PATH=VALUE",
-                     help="override any field by its dotted path, e.g. loops.0.sampling.period=0.01 (repeatable)")
+                     help="override any field by its dotted path, e.g. loops.0.sampling.period=0.01; * for every "
+                          "element, e.g. loops.*.sampling.period=0.02 (repeatable)")
     run.add_argument("-q", "--quiet", action="store_true", help="no progress bar, no summary")
     run.add_argument("--force", action="store_true", help="run even if the estimated wall time, memory or trace size "
                      "exceeds the limits (24 h, 16 GB, 100 GB; cosim.scenario.budget)")
@@ -352,6 +370,10 @@ def parser() -> argparse.ArgumentParser:
     swp.add_argument("-q", "--quiet", action="store_true", help="no progress, no summary")
     swp.add_argument("--force", action="store_true", help="run variants even if their resource estimate is over the limits")
     swp.set_defaults(func=_sweep)
+
+    sch = sub.add_parser("schema", help="the experiment file's JSON Schema (as schema/experiment.json), for editors and validators")
+    sch.add_argument("--sweep", action="store_true", help="the sweep file's instead (as schema/sweep.json)")
+    sch.set_defaults(func=_schema)
 
     ins = sub.add_parser("inspect", help="a third-party FMU's interfaces and variables, and a YAML endpoint for it")
     ins.add_argument("fmu", help="path to an .fmu (FMI 2 or 3)")

@@ -14,6 +14,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from cosim.errors import ConfigError
+from cosim.scenario.loading import expand_path
 from cosim.scenario.locations import yaml_line
 
 METRICS = ("tracking_error", "sampling_time", "delay", "loss", "utilization")
@@ -44,7 +45,7 @@ class SweepFile(_Strict):
     folder is ``sweeps/<name>``. ``set``: {path: value} applied to every variant. ``grid``:
     {path: [values]}, the cartesian product. ``variants``: a list of {path: value}, crossed
     with the grid. ``seeds``: crossed with the rest. ``plot``: what ``sweep.png`` shows.
-    A path is a ``--set`` path; ``loops.*.`` is every loop.
+    A path is a ``--set`` path; ``*`` is every element (``loops.*.sampling.period``).
     """
 
     base: str
@@ -84,6 +85,13 @@ class SweepFile(_Strict):
         return keys
 
 
+def sweep_schema() -> dict[str, Any]:
+    """The sweep file's JSON Schema (``cosim schema --sweep``)."""
+    from cosim.scenario.schema import DIALECT
+
+    return {"$schema": DIALECT, **SweepFile.model_json_schema()}
+
+
 @dataclass
 class Variant:
     index: int
@@ -111,6 +119,7 @@ class SweepResult:
     records: list[dict[str, Any]]  # per variant: variant.json's content plus `skipped`, `again` (what changed)
     files: list[Path] = field(default_factory=list)
     interrupted: bool = False
+    no_plot: str | None = None  # why there is no sweep.png
 
     def count(self, status: str) -> int:
         return sum(r["status"] == status for r in self.records)
@@ -226,25 +235,7 @@ def load_sweep(path: str | Path, force: bool = False) -> Sweep:
 
 def _expand(raw: Any, key: str, sweep_path: Path) -> list[str]:
     """``loops.*.sampling.period`` -> one path per loop of the base experiment."""
-    if "*" not in key.split("."):
-        return [key]
-    paths = [[]]
-    for part in key.split("."):
-        if part != "*":
-            paths = [p + [part] for p in paths]
-            continue
-        grown = []
-        for p in paths:
-            node = raw
-            for k in p:
-                node = node[int(k)] if isinstance(node, list) and k.isdigit() and int(k) < len(node) else (
-                    node.get(k) if isinstance(node, dict) else None)
-            if not isinstance(node, (list, dict)) or not node:
-                raise ConfigError(f"{sweep_path}: {key}: '*' expects a list or mapping at {'.'.join(p) or '(top level)'} "
-                                  f"of the base experiment")
-            grown += [p + [str(i)] for i in (range(len(node)) if isinstance(node, list) else node)]
-        paths = grown
-    return [".".join(p) for p in paths]
+    return expand_path(raw, key, f"{sweep_path}: {key}", "the base experiment")
 
 
 def _dir_name(index: int, width: int, pairs: list[str], limit: int = 100) -> str:

@@ -24,6 +24,7 @@ SCHEMA = {"type": "object", "properties": {"t": {"type": "number"}, "y": {"type"
 async def _subscribe_and_receive(url, publish, n):
     """Connect as a Foxglove client, subscribe to every advertised channel, collect n messages."""
     async with websockets.connect(url, subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"]) as ws:
+        assert ws.subprotocol == "foxglove.sdk.v1"  # what docs/traces.md tells viewers
         channels = {}
         while True:
             m = json.loads(await asyncio.wait_for(ws.recv(), 5))

@@ -40,7 +40,7 @@ HISTORY = [re.compile(p, re.I) for p in (
     r"\bthis session\b",
     r"\bthe issue(?:'s)?\b",
 )]
-PROSE_HISTORY = [re.compile(r"\bv1\b")]  # an earlier version's numbers (in code, v1 is a symbol)
+PROSE_HISTORY = [re.compile(r"(?<![.\w])v1\b")]  # an earlier version's numbers (in code, v1 is a symbol)
 
 
 def gen_reference() -> types.ModuleType:

@@ -32,6 +32,12 @@ from cosim.federates.series import DecimatedSeries
 PLOTS = ("outputs.png", "tracking_error.png", "sampling_time.png", "network.png")
 
 
+def worst_loops(loops: list[dict], k: int) -> list[dict]:
+    """The k loops of ``report["loops"]`` with the largest tracking error (none known: last)."""
+    known = [lp for lp in loops if lp["tracking_error"] is not None]
+    return (sorted(known, key=lambda lp: -lp["tracking_error"]) + [lp for lp in loops if lp["tracking_error"] is None])[:k]
+
+
 @dataclass
 class Timelines:
     """What the figures draw beyond the loops' samples, kept as the run went (or read back
@@ -148,7 +154,6 @@ def _legend_right(ax, last: tuple[str, ...] = (), **kw) -> None:
 def worst_records(records: list[LoopRecord], report: dict) -> list[tuple[LoopRecord, str, str]]:
     """(record, colour, what its error is) of the loops with the largest tracking error in the
     report; in a run that ended before the tracking error starts, with the largest mean |r − y|."""
-    from cosim.output.report import worst_loops
 
     k = len(WORST_COLOURS)
     by_name = {rec.name: rec for rec in records}

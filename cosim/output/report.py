@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from cosim.federates.loop import LoopRecord
-from cosim.output.plots import MANY_LOOPS, WORST_COLOURS, Timelines, write_plots
+from cosim.output.plots import MANY_LOOPS, WORST_COLOURS, Timelines, worst_loops, write_plots
 from cosim.scenario.experiment import metrics_from
 
 
@@ -186,12 +186,6 @@ def event_summary(events: list[dict], flows: list[dict], records: list[LoopRecor
         out.append({"t": e["t"], "kind": e["kind"], **{k: v for k, v in e.items() if k not in ("t", "kind", "lost")},
                     "to": _num(end), "reroutes": reroutes, "lost": int(sum(lost_then) - sum(e["lost"])), "loops": loops})
     return out
-
-
-def worst_loops(loops: list[dict], k: int) -> list[dict]:
-    """The k loops of ``report["loops"]`` with the largest tracking error (none known: last)."""
-    known = [lp for lp in loops if lp["tracking_error"] is not None]
-    return (sorted(known, key=lambda lp: -lp["tracking_error"]) + [lp for lp in loops if lp["tracking_error"] is None])[:k]
 
 
 def mean_sampling_time(report: dict, loop: dict) -> float | None:

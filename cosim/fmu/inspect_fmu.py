@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cosim.fmu.description import SIGNAL_TYPES, read_fmu
+from cosim.fmu.description import SIGNAL_TYPES
 
 ORDER = {"input": 0, "output": 1, "parameter": 2, "structuralParameter": 3, "calculatedParameter": 4, "local": 5,
          "independent": 6}
@@ -18,7 +18,9 @@ ORDER = {"input": 0, "output": 1, "parameter": 2, "structuralParameter": 3, "cal
 def describe(path: str | Path) -> dict:
     """The facts :func:`format_text` prints, as a dict (also ``cosim inspect --json``)."""
     path = Path(path)
-    md = read_fmu(path, str(path))
+    from cosim.fmu.system import read_model
+
+    md = read_model(path, str(path))
     kinds = {}
     if md.coSimulation is not None:
         cs = md.coSimulation

@@ -57,7 +57,7 @@ class IsolatedFMU:
         step_size: float | None = None,
         stop_time: float | None = None,
     ) -> None:
-        from cosim.fmu.description import read_fmu
+        from cosim.fmu.system import read_model as read_fmu
 
         path = Path(path)
         self.label = label or path.stem
@@ -335,10 +335,10 @@ def _child(r: int, w: int, parent: int, mode: str = "fmu") -> None:
             return
         send(_OK, result)
         return
-    from cosim.fmu.instance import FMUModel
+    from cosim.fmu.system import open_model
 
     try:
-        model = FMUModel(**args)
+        model = open_model(**args)
     except CosimError as e:
         send(_ERR, (type(e).__name__, str(e)))
         return

@@ -45,8 +45,9 @@ import numpy as np
 from scipy.linalg import expm, logm
 
 from cosim.errors import FMUError
-from cosim.fmu.description import _first_line, read_fmu
+from cosim.fmu.description import _first_line
 from cosim.fmu.instance import FMUModel
+from cosim.fmu.system import open_model, read_model
 from cosim.control.lti import LTI
 from cosim.control.ipesh import integrals
 
@@ -88,7 +89,7 @@ def linearize(path: str | Path, input: str, output: str, disturbance: str | None
     identified along the plant's trajectory instead, and ``note`` says so."""
     path = Path(path)
     where = where or path.name
-    md = read_fmu(path, where)
+    md = read_model(path, where)
     st = path.stat()
     key = (str(path.resolve()), st.st_mtime_ns, st.st_size, input, output, disturbance,
            tuple(sorted((k, repr(v)) for k, v in (start_values or {}).items())), tuple(states or ()),
@@ -348,7 +349,7 @@ def _responses(path, inputs, outputs, start_values, amplitude, h, N, where, kind
     def run(sign: float):
         # a measurement: the FMU's own solver as tight as it goes (Dymola's default 1e-4 buries
         # a 1e-3 excitation's response in integration error)
-        model = FMUModel(path, inputs, outputs, start_values, label=f"{Path(path).stem}-identify", where=where,
+        model = open_model(path, inputs, outputs, start_values, label=f"{Path(path).stem}-identify", where=where,
                          kind=kind, tolerance=IDENTIFICATION_TOLERANCE, rtol=IDENTIFICATION_TOLERANCE)
         try:
             u0 = np.array(model.current_inputs()[:nu])

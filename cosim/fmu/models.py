@@ -103,14 +103,15 @@ def resolve(spec: Endpoint, where: str, role: str) -> ResolvedEndpoint:
         return ResolvedEndpoint(path, start, spec.input or "u[1]", output, dist, lti,
                                 spec.input_scale, spec.output_scale, states, spec, where, role, output_timing=timing)
 
-    path = Path(spec.fmu).expanduser()
-    if path.suffix.lower() != ".fmu":
+    path = Path(spec.fmu).expanduser() if spec.system is None else system_file(spec.system)
+    if path.suffix.lower() not in (".fmu", ".ssp", ".ssd"):
         known = ", ".join(repr(n) for n in BUILTIN_MODELS)
-        raise ConfigError(f"{where}.fmu: {spec.fmu!r} is neither a built-in model ({known}) nor a path to an .fmu file")
+        raise ConfigError(f"{where}.fmu: {spec.fmu!r} is neither a built-in model ({known}) nor a path to an .fmu file "
+                          f"(or an .ssp / .ssd system)")
     if not path.is_file():
-        raise FMUError(f"{where}.fmu: FMU file {str(path)!r} not found")
+        raise FMUError(f"{where}.fmu: {'system' if path.suffix.lower() != '.fmu' else 'FMU'} file {str(path)!r} not found")
     if not spec.isolate:  # an isolated FMU is loaded only in its own process (same message from there)
-        from cosim.fmu.instance import check_loadable
+        from cosim.fmu.system import check_loadable
 
         check_loadable(path, where)
     check_signals(path, where, role)
@@ -128,6 +129,15 @@ def resolve(spec: Endpoint, where: str, role: str) -> ResolvedEndpoint:
                             output_timing=output_timing(spec, where, role, "before_step"))
 
 
+def system_file(system) -> Path:
+    """A YAML ``system:`` as the SSD file it is stepped from (written once per content)."""
+    from cosim.fmu.system import write_ssd
+
+    comps = {n: {"fmu": c.fmu, "parameters": c.parameters} for n, c in system.components.items()}
+    cons = [{"from": c.from_, "to": c.to, "factor": c.factor, "offset": c.offset} for c in system.connections]
+    return write_ssd(comps, cons, "system", system.step, Path.cwd())
+
+
 def output_timing(spec: Endpoint, where: str, role: str, default: str) -> str:
     """``spec.output_timing`` with ``auto`` resolved; a plant is always sampled before its step."""
     timing = getattr(spec, "output_timing", "auto")
@@ -142,7 +152,8 @@ def output_timing(spec: Endpoint, where: str, role: str, default: str) -> str:
 def check_signals(path: Path, where: str, role: str) -> None:
     """The FMU has a Real (FMI 3: Float64) input and output at all, which a loop's signals
     need; FMUError naming the field otherwise (its other inputs/outputs listed)."""
-    from cosim.fmu.description import SIGNAL_TYPES, read_fmu
+    from cosim.fmu.description import SIGNAL_TYPES
+    from cosim.fmu.system import read_model as read_fmu
 
     md = read_fmu(path, f"{where}.fmu")
     for field, causalities in (("input", ("input",)), ("output", ("output", "local"))):
@@ -160,7 +171,8 @@ def check_signals(path: Path, where: str, role: str) -> None:
 def check_variables(path: Path, spec: Endpoint, where: str, disturbance: str | None) -> None:
     """input/output/disturbance/states/parameters exist with the right causality (closest
     names suggested) and the start values fit their variables; FMUError naming the field."""
-    from cosim.fmu.description import SIGNAL_TYPES, _lookup, array_shape, check_start_value, element, flat_index, read_fmu
+    from cosim.fmu.description import SIGNAL_TYPES, _lookup, array_shape, check_start_value, element, flat_index
+    from cosim.fmu.system import read_model as read_fmu
 
     md = read_fmu(path, f"{where}.fmu")
     variables = {v.name: v for v in md.modelVariables}
@@ -214,7 +226,7 @@ def check_sampling(ep: ResolvedEndpoint, sampling, where: str) -> ResolvedEndpoi
     ConfigError, one line naming the field, when neither fits."""
     import dataclasses
 
-    from cosim.fmu.description import read_fmu
+    from cosim.fmu.system import read_model as read_fmu
 
     policy, phase = sampling.policy, sampling.phase
     asked = getattr(ep.spec, "interface", "auto") if ep.spec is not None else "auto"
@@ -367,9 +379,9 @@ def with_linear_model(ep: ResolvedEndpoint, why: str) -> ResolvedEndpoint:
     if not lin.states:
         # a black box: the response measured on the FMU from a saved state, in sub-steps of
         # T/8; where it cannot save its state or vary its step, estimated by an observer
-        from cosim.fmu.description import read_fmu
+        from cosim.fmu.system import read_model
 
-        cs = read_fmu(ep.path, f"{ep.where}.fmu").coSimulation
+        cs = read_model(ep.path, f"{ep.where}.fmu").coSimulation
         can_probe = cs is not None and cs.canGetAndSetFMUstate and cs.canHandleVariableCommunicationStepSize
         return dataclasses.replace(ep, lti=lin.lti, response="probe" if can_probe else "observer")
     return dataclasses.replace(ep, lti=lin.lti, states=lin.states)
@@ -460,7 +472,7 @@ def _stamps(loop) -> tuple:
     for role in ("plant", "controller"):
         fmu = getattr(loop, role).fmu
         try:
-            st = Path(fmu).expanduser().stat() if fmu not in BUILTIN_MODELS else None
+            st = Path(fmu).expanduser().stat() if fmu and fmu not in BUILTIN_MODELS else None
         except OSError:
             st = None
         stamps.append(None if st is None else (st.st_size, st.st_mtime_ns))
@@ -480,7 +492,7 @@ def open_endpoint(loop, role: str, where: str, duration: float | None = None):
     ``duration``: the run's, told the FMU as its stop time — with room for the last sampling
     step, which may end past the run by up to the longest period.
     """
-    from cosim.fmu.instance import FMUModel
+    from cosim.fmu.system import open_model as FMUModel
 
     spec = getattr(loop, role)
     plant, controller = resolve_loop(loop, where.rsplit(".", 1)[0])

@@ -145,6 +145,47 @@ class Linearization(Strict):
     order: Annotated[int, Field(ge=1, le=8)] | None = None
 
 
+class SystemComponent(Strict):
+    """One FMU of a ``system:``: ``fmu`` its file (a path from the working directory),
+    ``parameters`` its start values."""
+
+    fmu: str
+    parameters: dict[str, Any] = Field(default_factory=dict)
+
+
+class SystemConnection(Strict):
+    """``from`` an output, ``to`` an input, each ``component.variable``; the value arriving
+    is ``factor``·value + ``offset`` (SSP's linear transformation)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+    from_: Annotated[str, Field(alias="from", pattern=r"^[^.]+[.].+$")]
+    to: Annotated[str, Field(pattern=r"^[^.]+[.].+$")]
+    factor: Annotated[float, Field(allow_inf_nan=False)] = 1.0
+    offset: Annotated[float, Field(allow_inf_nan=False)] = 0.0
+
+
+class System(Strict):
+    """A plant (or controller) made of several FMUs, as an SSP's system is:
+    ``components`` by name, ``connections`` between their variables, ``step`` [s] the
+    fixed sub-step they are stepped together at (default 1 ms). The loop's ``input`` and
+    ``output`` are then ``component.variable``."""
+
+    components: Annotated[dict[Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]*$")], SystemComponent],
+                          Field(min_length=1)]
+    connections: list[SystemConnection] = Field(default_factory=list)
+    step: Annotated[float, Field(gt=0, allow_inf_nan=False), unit("s")] | None = None
+
+    @model_validator(mode="after")
+    def _ends_exist(self) -> "System":
+        for i, c in enumerate(self.connections):
+            for key, end in (("from", c.from_), ("to", c.to)):
+                comp = end.split(".", 1)[0]
+                if comp not in self.components:
+                    raise ValueError(f"connections.{i}.{key}: {end!r} names no component (have "
+                                     f"{', '.join(self.components)})")
+        return self
+
+
 class Endpoint(Strict):
     """A plant or a controller: a built-in model name or a path to an ``.fmu``.
 
@@ -177,9 +218,17 @@ class Endpoint(Strict):
     ``gains: auto`` (the built-in ``pi_controller`` only) designs the PI's gains from the
     plant's linear model: passive, the most integral gain that keeps 60° of phase margin and 6 dB of
     gain margin with the network's delay at the starting period (:mod:`cosim.control.design`).
+
+    Instead of ``fmu``: ``ssp`` — an SSP archive (``.ssp``) or its ``SystemStructure.ssd``,
+    several FMUs and their connections stepped together as one endpoint; or ``system`` —
+    the same written here (components and connections). ``input``/``output`` then name the
+    system's connectors or ``component.variable``, ``parameters`` take
+    ``component.variable`` names.
     """
 
-    fmu: str
+    fmu: str = ""
+    ssp: str | None = None
+    system: System | None = None
     fmi: Literal[2, 3] = 2
     parameters: dict[str, Any] = Field(default_factory=dict)
     input: str | None = None
@@ -194,6 +243,19 @@ class Endpoint(Strict):
     output_timing: Literal["auto", "before_step", "step_average"] = "auto"
     interface: Literal["auto", "cs", "me"] = "auto"
     gains: Literal["auto"] | None = None
+
+    @model_validator(mode="before")
+    @classmethod
+    def _one_source(cls, data: Any) -> Any:
+        if not isinstance(data, dict):
+            return data
+        given = [k for k in ("fmu", "ssp", "system") if data.get(k) not in (None, "")]
+        if len(given) != 1:
+            raise ValueError("give one of fmu (a built-in model or an .fmu), ssp (an .ssp or .ssd system) or "
+                             "system (components and connections)" + (f", not {' and '.join(given)}" if given else ""))
+        if given[0] == "ssp":
+            data = dict(data, fmu=str(data["ssp"]))
+        return data
 
     @model_validator(mode="after")
     def _scales_nonzero(self) -> "Endpoint":
@@ -611,7 +673,7 @@ def metrics_from(resolved: dict) -> float:
 
 
 class Experiment(Strict):
-    """An experiment: loops over a network, for a simulated duration.
+    """An experiment file: loops over a network, for a simulated duration.
 
     ``name``: one path component (the default output folder is ``runs/<name>``).
     ``duration`` [s]: simulated time. ``seed``: drives every random stream (loss, backoff,

@@ -250,7 +250,7 @@ unknown_key_maxweight.yaml:
   error: 'network.maxweight: unknown key ''weigths'' (did you mean ''weights''?)'
   line: 12
 unknown_key_no_near_match.yaml:
-  error: 'loops.0.plant: unknown key ''colour'' (expected one of: disturbance, fmi, fmu, gains, input, input_scale, interface, isolate, linearization, node, output, output_scale, output_timing, parameters, states)'
+  error: 'loops.0.plant: unknown key ''colour'' (expected one of: disturbance, fmi, fmu, gains, input, input_scale, interface, isolate, linearization, node, output, output_scale, output_timing, parameters, ssp, states, system)'
   line: 19
 unknown_key_perod.yaml:
   error: 'loops.0.sampling: unknown key ''perod'' (did you mean ''period''?)'

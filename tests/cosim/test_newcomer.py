@@ -164,7 +164,7 @@ def test_a_bad_value_under_a_star_names_the_override(capsys):
     ("network.kind=wifi", "network.kind: expected 'fixed', 'ideal', 'ns3' or 'packet', got 'wifi'"),
     # every valid key, none cut off
     ("loops.0.plant.colour=red", "loops.0.plant: unknown key 'colour' (expected one of: disturbance, fmi, fmu, gains, input, "
-     "input_scale, interface, isolate, linearization, node, output, output_scale, output_timing, parameters, states)"),
+     "input_scale, interface, isolate, linearization, node, output, output_scale, output_timing, parameters, ssp, states, system)"),
 ])
 def test_error_messages_name_the_allowed_forms_and_units(override, message, capsys):
     code = main(["run", str(EXPERIMENTS / "single_hop.yaml"), "--set", override, "-q"])

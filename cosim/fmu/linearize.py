@@ -47,7 +47,7 @@ from scipy.linalg import expm, logm
 from cosim.errors import FMUError
 from cosim.fmu.description import _first_line
 from cosim.fmu.instance import FMUModel
-from cosim.fmu.system import open_model, read_model
+from cosim.fmu.system import is_system, open_model, read_model
 from cosim.control.lti import LTI
 from cosim.control.ipesh import integrals
 
@@ -103,6 +103,11 @@ def linearize(path: str | Path, input: str, output: str, disturbance: str | None
     if asked == "auto":
         use = "model_exchange" if md.modelExchange is not None and about != "trajectory" else "identification"
     note, measured = "", None
+    if is_system(path) and asked == "auto" and about == "start" and not disturbance:
+        composed = _compose(path, input, output, start_values, where, amplitude, step, samples, order)
+        if composed is not None and (not states or tuple(states) == tuple(composed[5])):  # named: its own
+            A, B, C, D, Bw, names, op, label = composed
+            residual, use = 0.0, "composed"
     if use == "model_exchange":
         if md.modelExchange is None:
             raise FMUError(f"{where}.linearization.method: {name} has no model exchange interface for a Jacobian "
@@ -157,6 +162,85 @@ def linearize(path: str | Path, input: str, output: str, disturbance: str | None
 
 class _NoResponse(FMUError):
     """The output did not move with the excitation."""
+
+
+def _chain(system, input: str, output: str):
+    """The components from the system's input to its output when they form a chain — each
+    fed by the one before through one connection, nothing else feeding them: [(component,
+    its input, its output, factor, offset of the connection into it)], and the factor and
+    offset onto the system's output; None otherwise (a branch, a cycle: identified whole)."""
+    cons = system.connections
+    if input in system.connectors:
+        into = [c for c in cons if c.start == (None, input)]
+        if len(into) != 1 or into[0].end[0] is None:
+            return None
+        comp, var, f, o = into[0].end[0], into[0].end[1], into[0].factor, into[0].offset
+    else:
+        comp, _, var = input.partition(".")
+        f, o = 1.0, 0.0
+    chain, seen = [], set()
+    while True:
+        if comp in seen or comp not in system.components:
+            return None
+        seen.add(comp)
+        if any(c.end[0] == comp and c.end[1] != var for c in cons):
+            return None  # another input of it is driven
+        if output.partition(".")[0] == comp and output not in system.connectors:
+            chain.append((comp, var, output.partition(".")[2], f, o))
+            return chain, 1.0, 0.0
+        out = [c for c in cons if c.start[0] == comp]
+        if len(out) != 1:
+            return None
+        c = out[0]
+        chain.append((comp, var, c.start[1], f, o))
+        if c.end == (None, output):
+            return chain, c.factor, c.offset
+        if c.end[0] is None:
+            return None
+        comp, var, f, o = c.end[0], c.end[1], c.factor, c.offset
+
+
+def _compose(path, input, output, start_values, where, amplitude, step, samples, order):
+    """A chain's linear model from its components' (each as one FMU: the Jacobian where it
+    is informative, else identified), in series: (A, B, C, D, Bw, states, op, label), or
+    None when the system is not a chain."""
+    from cosim.fmu.system import read_system
+
+    system = read_system(path, where)
+    found = _chain(system, input, output)
+    if found is None:
+        return None
+    chain, g, c_out = found
+    A, B, C, D = np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.ones((1, 1))  # y = u so far
+    x_op, f_op, names, labels, y_op, u_op, named = [], [], [], [], 0.0, None, True
+    for comp, var, out, f, o in chain:
+        values = dict(system.components[comp].parameters)
+        values.update({n.split(".", 1)[1]: v for n, v in (start_values or {}).items() if n.split(".", 1)[0] == comp})
+        lin = linearize(system.components[comp].path, var, out, start_values=values, amplitude=amplitude, step=step,
+                        samples=samples, order=order, where=f"{where} ({path.name}: {comp})")
+        part = lin.lti
+        a, b, cc, d = (np.atleast_2d(np.asarray(m, float)) for m in (part.A, part.B[:, :1], part.C[:1], part.D[:1, :1]))
+        n, m = A.shape[0], a.shape[0]
+        # u_k = f·(the chain so far) + o: [x; x_k]' = [[A, 0], [f b C, a]] [x; x_k] + [B; f b D] u
+        A = np.block([[A, np.zeros((n, m))], [f * b @ C, a]])
+        B = np.vstack([B, f * b @ D])
+        C = np.hstack([f * d @ C, cc])
+        D = f * d @ D
+        if u_op is None:
+            u_op = (part.u_op - o) / f if f else 0.0
+        x_op += list(np.ravel(part.x_op))
+        f_op += list(np.ravel(part.f_op))
+        named = named and len(lin.states) == m
+        names += [f"{comp}.{s}" for s in lin.states]
+        labels.append(f"{comp}: {lin.method}")
+        y_op = part.y_op
+    if not A.shape[0]:
+        return None  # no dynamics anywhere: the identification says so in its words
+    n_states = A.shape[0]
+    states = names if named else []
+    C, D = g * C, g * D
+    op = {"x": x_op, "u": [u_op or 0.0], "y": [g * y_op + c_out], "dx": f_op}
+    return A, B, C, D, np.zeros((n_states, 0)), states, op, "composed (" + "; ".join(labels) + ")"
 
 
 def _decoupled(A, B, C, D) -> bool:

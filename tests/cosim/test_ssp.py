@@ -77,6 +77,20 @@ def test_two_coupled_first_order_fmus_follow_their_closed_form(tmp_path, feedbac
         errors.append(np.max(np.abs(response(ssd, 3.0) - exact)))
     assert errors[1] < 2e-3 * np.max(np.abs(exact))
     assert errors[0] / errors[1] == pytest.approx(2.0, rel=0.15)  # first order in the sub-step
+    # the system's linear model: composed from the two FMUs' Jacobians in series (exact),
+    # identified as a whole around the cycle
+    from cosim.fmu.linearize import linearize
+
+    lin = linearize(ssd, "first.u[1]", "second.y[1]")
+    poles = np.sort_complex(np.linalg.eigvals(lin.lti.A))
+    if feedback:
+        assert lin.method.startswith("identification")
+        assert poles == pytest.approx(np.sort_complex(np.linalg.eigvals(A)), rel=0.02)
+    else:
+        assert lin.method == "composed (first: identification (ARX, order 1); second: identification (ARX, order 1))"
+        assert poles == pytest.approx(np.sort_complex(np.linalg.eigvals(A)), rel=1e-6)
+    gain = (lin.lti.C @ np.linalg.solve(lin.lti.A, lin.lti.B))[0, 0]
+    assert gain == pytest.approx(exact_gain := (np.linalg.solve(A, [1.0, 0.0]))[1], rel=1e-6 if not feedback else 0.02)
 
 
 @needs_corpus
@@ -134,8 +148,9 @@ def cosim_run(tmp_path, name, plant, experiment="single_hop.yaml", duration=40):
 @needs_corpus
 def test_a_system_tracks_within_a_tenth_of_its_one_fmu_equivalent(tmp_path):
     """Loop 1 of the single hop (adaptive, packet network, waves on) with gains: auto: the
-    system (identified as a black box, an observer for the waves) against the oscillator
-    alone with input_scale 2 (its Jacobian, its states)."""
+    system (its model composed from the gain's and the oscillator's Jacobians, the
+    oscillator's states read through the system for the waves) against the oscillator alone
+    with input_scale 2."""
     runs = {}
     for name, plant in (("system", _system_yaml()),
                         ("one", {"fmu": str(MASS), "input": "F", "output": "v1", "input_scale": 2.0})):
@@ -145,7 +160,9 @@ def test_a_system_tracks_within_a_tenth_of_its_one_fmu_equivalent(tmp_path):
     system, one = (runs[n]["loops"][0]["tracking_error"] for n in ("system", "one"))
     print(f"system {system:.4g}, one FMU {one:.4g}")
     assert system <= 1.1 * one
-    assert runs["system"]["models"]["loop1"]["plant"]["method"].startswith("identification")
+    plant = runs["system"]["models"]["loop1"]["plant"]
+    assert plant["method"] == "composed (gain: model_exchange; mass: model_exchange)"
+    assert plant["response"] == "state" and plant["states"] == ["mass.mass1.s", "mass.mass1.v"]
 
 
 OMS_SSD = """<?xml version="1.0" encoding="UTF-8"?>
@@ -291,3 +308,25 @@ def test_inspect_reads_an_ssp(tmp_path):
     names = {v["name"]: v for v in json.loads(p.stdout)["variables"]}
     assert names["force"]["causality"] == "input" and names["speed"]["causality"] == "output"
     assert names["actuator.k"]["causality"] == "parameter" and names["actuator.u"]["causality"] == "local"
+
+
+def test_a_controller_may_be_a_system_too(tmp_path):
+    """The paper's PI as the project's LTI FMU (A = 0, B = 1, C = Ki, D = Kp), once as a
+    third-party controller FMU and once as a one-component system: the same loop, sample
+    for sample (the LTI FMU's exact discretization does not care about sub-steps)."""
+    from cosim.run import run_experiment
+    from cosim.scenario.loading import load_experiment
+
+    path, pi = lti_fmu([[0.0]], [[1.0]], [[32.1]])
+    pi = {**pi, "D[1,1]": 8.2} if "D[1,1]" in pi else {**pi, "D": 8.2}
+    errors = []
+    for name, controller in (
+        ("fmu", f"{{fmu: {path}, input: 'u[1]', output: 'y[1]', node: n4, parameters: {json.dumps(pi)}}}"),
+        ("system", f"{{system: {{components: {{pi: {{fmu: {path}, parameters: {json.dumps(pi)}}}}}}}, "
+                   f"input: 'pi.u[1]', output: 'pi.y[1]', node: n4}}")):
+        exp, _ = load_experiment(ROOT / "experiments" / "single_hop_fixed.yaml",
+                                 [f"loops.0.controller={controller}", "loops.*.wave.enabled=false", "duration=25",
+                                  "trace.level=off"])
+        report = run_experiment(exp, tmp_path / name, progress=False, plots=False)
+        errors.append(report["loops"][0]["tracking_error"])
+    assert errors[1] == pytest.approx(errors[0], rel=1e-9) and errors[0] < 0.1

@@ -103,6 +103,10 @@ def read_system(path: str | Path, where: str) -> System:
     hit = _SYSTEMS.get(key)
     if hit is None:
         hit = _SYSTEMS[key] = _read(path, where)
+        import sys
+
+        for note in hit.notes:
+            print(f"cosim: warning: {where}: {note}", file=sys.stderr)
     return hit
 
 

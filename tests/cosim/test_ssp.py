@@ -330,3 +330,15 @@ def test_a_controller_may_be_a_system_too(tmp_path):
         report = run_experiment(exp, tmp_path / name, progress=False, plots=False)
         errors.append(report["loops"][0]["tracking_error"])
     assert errors[1] == pytest.approx(errors[0], rel=1e-9) and errors[0] < 0.1
+
+
+@needs_corpus
+def test_an_ssd_off_the_schema_is_read_with_one_warning(tmp_path, capsys):
+    """OMSimulator writes some SSDs the SSP 1.0 schema refuses (version="2.0" on the SSP1
+    namespaces): read anyway, said once."""
+    ssp = write_ssp(tmp_path / "v2.ssp", OMS_SSD.replace('name="vehicle" version="1.0"', 'name="vehicle" version="2.0"'))
+    system = read_system(ssp, "loops.0.plant")
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("cosim: warning: loops.0.plant: v2.ssp: SystemStructure.ssd does not follow "
+                                               "the SSP 1.0 schema (line ")
+    assert set(system.components) == {"actuator", "chassis"}

@@ -117,15 +117,18 @@ def test_a_system_of_corpus_fmus_gives_the_one_fmu_it_equals_step_by_step(tmp_pa
 
     ssd = write_ssd({"gain": {"fmu": str(GAIN), "parameters": {"k": 2.0}}, "mass": {"fmu": str(MASS)}},
                     [{"from": "gain.y", "to": "mass.F"}], "two", None, tmp_path)
-    system = SystemModel(ssd, ["gain.u"], ["mass.v1"])
-    one = FMUModel(MASS, ["F"], ["v1"], input_scale=2.0, step_size=1e-3)
+    same_steps(SystemModel(ssd, ["gain.u"], ["mass.v1"]), FMUModel(MASS, ["F"], ["v1"], input_scale=2.0, step_size=1e-3),
+               np.random.default_rng(1).normal(size=400))
+
+
+def same_steps(system, one, inputs, h=0.01):
+    """Both models driven by ``inputs`` (held for h each) give the same output at every step."""
     try:
-        rng = np.random.default_rng(1)
-        for k in range(400):
-            system.u[0] = one.u[0] = rng.normal()
-            system.step(k * 0.01, 0.01)
-            one.step(k * 0.01, 0.01)
-            assert system.y[0] == pytest.approx(one.y[0], rel=1e-6, abs=1e-9)
+        for k, u in enumerate(inputs):
+            system.u[0] = one.u[0] = u
+            system.step(k * h, h)
+            one.step(k * h, h)
+            assert system.y[0] == pytest.approx(one.y[0], rel=1e-6, abs=1e-9), k
     finally:
         system.close()
         one.close()
@@ -252,16 +255,8 @@ def test_an_ssp_written_as_omsimulator_and_libcosim_write_theirs_loads_and_runs(
     assert [c.factor for c in system.connections] == [1000.0, 0.5, 1.0]  # the unit conversion folded in
     from cosim.fmu.instance import FMUModel
 
-    model, one = SystemModel(ssp, ["force"], ["speed"]), FMUModel(MASS, ["F"], ["v1"], input_scale=2.0, step_size=1e-3)
-    try:
-        for k in range(200):
-            model.u[0] = one.u[0] = np.sin(0.05 * k)
-            model.step(k * 0.01, 0.01)
-            one.step(k * 0.01, 0.01)
-            assert model.y[0] == pytest.approx(one.y[0], rel=1e-6, abs=1e-9)
-    finally:
-        model.close()
-        one.close()
+    same_steps(SystemModel(ssp, ["force"], ["speed"]), FMUModel(MASS, ["F"], ["v1"], input_scale=2.0, step_size=1e-3),
+               np.sin(0.05 * np.arange(200)))
     p = cosim_run(tmp_path, "ssp", {"ssp": str(ssp), "input": "force", "output": "speed"}, duration=25)
     assert p.returncode == 0, p.stderr
     report = json.loads((tmp_path / "ssp" / "report.json").read_text())

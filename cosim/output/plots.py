@@ -487,7 +487,8 @@ def _network(plt, windows: NetworkWindows, out: Path, network: dict, events: lis
         axes[0].set_title("Spread over the flows" + (", and the loops with the largest tracking error" if worst else ""),
                           fontsize=9)
     axes[0].set_ylabel("mean delay [ms]")
-    axes[0].set_yscale("log")
+    if any(np.nanmax(np.asarray(line.get_ydata(), float), initial=0.0) > 0 for line in axes[0].get_lines()):
+        axes[0].set_yscale("log")  # not for an ideal network's zero delays
     axes[1].set_ylabel("loss [%]")
     axes[1].set_ylim(bottom=0.0, top=max(1.0, axes[1].get_ylim()[1]))
     _legend_right(axes[0])

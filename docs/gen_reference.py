@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import enum
+import functools
 import inspect
 import re
 import sys
@@ -35,8 +36,10 @@ UNIT = re.compile(r"\[(s|m|bit/s|bytes|m/s|rad/s)\]")
 # ---------------------------------------------------------------- what a model says of its fields
 
 
+@functools.cache
 def _comments(model: type[BaseModel]) -> dict[str, str]:
-    """The trailing ``# comment`` of each field's line in the model's own source."""
+    """The trailing ``# comment`` of each field's line in the model's own source (read once
+    per model: ``inspect.getsource`` re-parses the whole module each call; callers only read it)."""
     try:
         source = inspect.getsource(model)
     except (OSError, TypeError):

@@ -75,10 +75,12 @@ def test_a_plant_no_passive_pi_stabilizes_is_said_in_one_line():
 
 
 def run(tmp_path, name, sets):
+    """``cosim run`` in this process (what is asserted is the run's report, not the process)."""
+    from cosim.cli import main
+
     out = tmp_path / name
-    cmd = COSIM + ["run", str(ROOT / "experiments" / "single_hop.yaml"), "-q", "--out", str(out), "--set", "duration=40"]
-    proc = subprocess.run(cmd + [a for s in sets for a in ("--set", s)], capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stderr
+    args = ["run", str(ROOT / "experiments" / "single_hop.yaml"), "-q", "--out", str(out), "--set", "duration=40"]
+    assert main(args + [a for s in sets for a in ("--set", s)]) == 0
     return json.loads((out / "report.json").read_text())
 
 

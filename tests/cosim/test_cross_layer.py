@@ -98,7 +98,10 @@ def test_the_single_hop_finds_the_knee_from_any_start(mac):
     """Five starts, none holding the answer: the same final T, just above the saturation
     knee the MAC gives (the paper's optimum is the knee of its network, delay ≈ T), in
     seconds, without loss."""
-    duration = 120
+    # DCF settles last (27 s of 30 at 120 s; over 80 s the end moves and it reads 45 s);
+    # max-weight reads the same over 60 s as over 120 s (settled by 19.0 s, median from 10 s
+    # within 0.1 % of the end, ±1.2 % of the knee, the starts within 0.04 %)
+    duration = {"dcf": 120, "maxweight": 60}[mac]
     loops = {name: run(SINGLE, (f"network.mac={mac}", *NO_WAVES, *ov), duration).loops for name, ov in STARTS.items()}
     finals = {name: [final(lp) for lp in lps] for name, lps in loops.items()}
     everything = [T for Ts in finals.values() for T in Ts]
@@ -107,6 +110,7 @@ def test_the_single_hop_finds_the_knee_from_any_start(mac):
     assert all(abs(T / knee(mac) - 1) < 0.10 for T in everything), (knee(mac), finals)
     for name, lps in loops.items():
         for lp in lps:
+            print(f"{mac} {name} {lp.name}: loss {loss(lp):.4f}")
             assert loss(lp) <= (0.02 if name == "cold from 5 ms" else 0.01), (name, lp.name, loss(lp))
             # found in seconds, from starts 2.5-10x away: settled (within ±5 % of where it
             # ends, and staying) by 30 s (measured over 180 s, seed 1: max-weight

@@ -17,7 +17,8 @@ SHARED = Path(__file__).resolve().parents[3] / "shared" / "fmus"
 needs_corpus = pytest.mark.skipif(not SHARED.is_dir(), reason=f"{SHARED} not found (the third-party FMUs live beside the project)")
 
 
-def cosim_run(tmp_path, plant: dict, duration=0.5, **reference):
+def experiment(tmp_path, plant: dict, duration, **reference) -> list[str]:
+    """The single hop's first loop on ``plant``: the arguments of ``cosim`` that run it."""
     d = yaml.safe_load((ROOT / "experiments" / "single_hop.yaml").read_text())
     d["loops"] = d["loops"][:1]
     d["loops"][0]["plant"] = {"node": "n1", **plant}
@@ -25,10 +26,28 @@ def cosim_run(tmp_path, plant: dict, duration=0.5, **reference):
     tmp_path.mkdir(parents=True, exist_ok=True)
     exp = tmp_path / "e.yaml"
     exp.write_text(yaml.safe_dump(d))
-    p = subprocess.run([sys.executable, "-m", "cosim.cli", "run", str(exp), "--out", str(tmp_path / "run"),
-                        "--duration", str(duration), "-q", "--force"],
+    return ["run", str(exp), "--out", str(tmp_path / "run"), "--duration", str(duration), "-q", "--force"]
+
+
+def errors(stderr: str) -> list[str]:
+    return [l for l in stderr.splitlines() if l.strip() and not l.startswith("cosim: warning")]
+
+
+def cosim_run(tmp_path, plant: dict, duration=0.5, **reference):
+    p = subprocess.run([sys.executable, "-m", "cosim.cli", *experiment(tmp_path, plant, duration, **reference)],
                        capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)), timeout=600)
-    return p.returncode, [l for l in p.stderr.splitlines() if l.strip() and not l.startswith("cosim: warning")]
+    return p.returncode, errors(p.stderr)
+
+
+def cosim_run_here(capfd, tmp_path, plant: dict, duration=0.5, **reference):
+    """As :func:`cosim_run`, through ``cosim.cli.main`` in this process (for a test of what
+    the run gives, not of the process): the exit code and stderr's lines, the FMU's own
+    writes to file descriptor 2 included."""
+    from cosim.cli import main
+
+    capfd.readouterr()
+    rc = main(experiment(tmp_path, plant, duration, **reference))
+    return rc, errors(capfd.readouterr().err)
 
 
 def refused(tmp_path, plant: dict) -> str:
@@ -83,11 +102,11 @@ def test_reference_is_about_the_operating_point_of_a_corpus_plant(tmp_path):
         assert ref.offset == pytest.approx(offset) and ref(exp.reference.period / 4) == pytest.approx(offset + 1.0)
 
 
-def test_builtin_lti_with_x0_runs_its_sine_about_c_x0(tmp_path):
+def test_builtin_lti_with_x0_runs_its_sine_about_c_x0(tmp_path, capfd):
     """A built-in lti plant starting at x0 = 2 (y = 0.5 x): r is the sine around 1, or 0."""
     plant = {"fmu": "lti", "parameters": {"A": [[-1.0]], "B": [[1.0]], "C": [[0.5]], "D": [[0.0]], "x0": [2.0]}}
     for about, offset in (("operating_point", 1.0), ("zero", 0.0)):
-        rc, lines = cosim_run(tmp_path / about, plant, duration=2.0, about=about, period=1.0)
+        rc, lines = cosim_run_here(capfd, tmp_path / about, plant, duration=2.0, about=about, period=1.0)
         assert rc in (0, 1) and not lines, lines
         from mcap.reader import make_reader
 
@@ -98,13 +117,13 @@ def test_builtin_lti_with_x0_runs_its_sine_about_c_x0(tmp_path):
 
 
 @needs_corpus
-def test_a_plant_is_told_the_runs_stop_time(tmp_path):
+def test_a_plant_is_told_the_runs_stop_time(tmp_path, capfd):
     """20-sim's Body_Block stops at its DefaultExperiment's 5 s ("Exceeded model finish time:
     5 > 5") unless setupExperiment gives it the run's stop time; told it, it runs 8 s. Its
     encoder counts whole steps: identified at ±0.1 (at ±0.001 it does not move)."""
     plant = {"fmu": str(SHARED / "more/20sim_unknown_cs_Body_Block.fmu"), "input": "servo_left_input",
              "output": "encoder_left_output", "linearization": {"amplitude": 0.1}}
-    rc, lines = cosim_run(tmp_path, plant, duration=8)
+    rc, lines = cosim_run_here(capfd, tmp_path, plant, duration=8)
     assert rc == 0, lines
     report = json.loads((tmp_path / "run" / "report.json").read_text())
     assert report["status"] == "completed" and report["models"]["loop1"]["plant"]["response"] == "observer"

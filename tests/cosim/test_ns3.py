@@ -32,7 +32,10 @@ needs_ns3 = pytest.mark.skipif(not HAVE_NS3, reason="ns-3 is not installed (pip 
 
 # the Python DCF with ns-3's PHY: the clear-channel assessment time and preamble detection
 PHY = ["network.dcf.cca_time=15e-6", "network.dcf.capture=true"]
-STUDY = ["network", str(EXPERIMENT), "--set", "network.mac=dcf", "--duration", "20", "--json"] + [
+# 10 s per period: every compared number as over 20 s (delays 4.4 / 5.1 % apart, airtime per
+# packet 0.3 / 0.1 %, the CCA window's 5.0 / 5.8 % and without it 20.5 / 19.2 %)
+STUDY_DURATION = 10.0
+STUDY = ["network", str(EXPERIMENT), "--set", "network.mac=dcf", "--duration", str(STUDY_DURATION), "--json"] + [
     a for o in PHY for a in ("--set", o)]
 
 FIXED = ["network.mac=dcf", "duration=8", "reference.period=2", "trace.level=packets"] + PHY + [
@@ -208,7 +211,7 @@ def test_the_frames_are_the_same_size_on_both(rows):
     within 2 %."""
     python, ns3 = rows
     for a, b in zip(python, ns3):
-        per_packet = [r["airtime"] * 20.0 / r["delivered"] for r in (a, b)]
+        per_packet = [r["airtime"] * STUDY_DURATION / r["delivered"] for r in (a, b)]
         assert 1.10 * 1.648e-3 <= per_packet[0] <= 1.25 * 1.648e-3
         assert per_packet[1] == pytest.approx(per_packet[0], rel=0.02), per_packet
 
@@ -426,9 +429,9 @@ def test_the_cca_window_brings_the_aligned_delays_to_ns3s(rows):
     from cosim.federates.packet_network import network_study
 
     _, ns3 = rows
-    python = network_study(load_experiment(EXPERIMENT, ["network.mac=dcf"])[0], PERIODS, 20.0)
+    python = network_study(load_experiment(EXPERIMENT, ["network.mac=dcf"])[0], PERIODS, STUDY_DURATION)
     exp, _ = load_experiment(EXPERIMENT, ["network.mac=dcf", "network.dcf.cca_time=15e-6"])
-    with_cca = network_study(exp, PERIODS, 20.0)
+    with_cca = network_study(exp, PERIODS, STUDY_DURATION)
     for a, c, b in zip(python, with_cca, ns3):
         assert abs(a["delay_mean"] / b["delay_mean"] - 1) > 0.15, (a["delay_mean"], b["delay_mean"])
         assert c["delay_mean"] == pytest.approx(b["delay_mean"], rel=0.10), (c["delay_mean"], b["delay_mean"])

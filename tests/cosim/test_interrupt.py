@@ -152,7 +152,7 @@ def check_variant_dirs(out: Path) -> dict[str, str]:
 
 
 @pytest.mark.parametrize("name", SIGNALS)
-def test_sweep_interrupted_keeps_what_finished_and_resumes(tmp_path, name):
+def test_sweep_interrupted_keeps_what_finished_and_resumes(tmp_path, name, capsys):
     """And a rerun resumes (tried after SIGTERM: after SIGINT, the table and directories are
     the same, and so is resuming from them)."""
     (tmp_path / "sweep.yaml").write_text(SWEEP)
@@ -178,10 +178,12 @@ def test_sweep_interrupted_keeps_what_finished_and_resumes(tmp_path, name):
         return
     # a rerun skips what completed and runs the rest
     done = {d: snapshot(out / d) for d, s in table.items() if s == "completed"}
-    res = subprocess.run(COSIM + ["sweep", "sweep.yaml", "--workers", "2", "--out", "out"], cwd=tmp_path,
-                         capture_output=True, text=True, timeout=120)
-    assert res.returncode == 0, res.stderr
-    assert f"{6 - len(done)} run, {len(done)} skipped, 0 failed" in res.stdout, res.stdout
+    from cosim.cli import main  # the rerun is not interrupted: in this process
+
+    capsys.readouterr()
+    assert main(["sweep", str(tmp_path / "sweep.yaml"), "--workers", "2", "--out", str(out)]) == 0
+    stdout = capsys.readouterr().out
+    assert f"{6 - len(done)} run, {len(done)} skipped, 0 failed" in stdout, stdout
     for d, files in done.items():
         assert snapshot(out / d) == files, d
     assert set(check_variant_dirs(out).values()) == {"completed"}

@@ -6,7 +6,6 @@ import importlib.metadata
 import json
 import shutil
 import subprocess
-import sys
 import zipfile
 from pathlib import Path
 
@@ -15,7 +14,6 @@ from cosim.sweep import run_sweep
 from fmus import build_fmu
 
 ROOT = Path(__file__).resolve().parents[2]
-COSIM = [sys.executable, "-m", "cosim.cli"]
 BASE = ROOT / "experiments" / "one_loop_ideal.yaml"
 
 # a third-party plant (the project's LTI FMU, copied) as the variants' swept dimension
@@ -38,32 +36,38 @@ def sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def sweep(cwd: Path) -> subprocess.CompletedProcess:
-    res = subprocess.run(COSIM + ["sweep", "sweep.yaml", "--out", "out", "--workers", "2"], cwd=cwd, capture_output=True,
-                         text=True, timeout=120)
-    assert res.returncode == 0, res.stderr
-    return res
+def sweep(cwd: Path, capfd, monkeypatch) -> subprocess.CompletedProcess:
+    """``cosim sweep sweep.yaml --out out --workers 2`` in ``cwd``, through ``cosim.cli.main``
+    in this process (what is asserted is what it prints and writes, not the process)."""
+    from cosim.cli import main
+
+    monkeypatch.chdir(cwd)
+    capfd.readouterr()
+    code = main(["sweep", "sweep.yaml", "--out", "out", "--workers", "2"])
+    out, err = capfd.readouterr()
+    assert code == 0, err
+    return subprocess.CompletedProcess(["cosim", "sweep"], code, out, err)
 
 
-def test_a_replaced_fmu_file_reruns_its_variant_and_the_same_content_does_not(tmp_path):
+def test_a_replaced_fmu_file_reruns_its_variant_and_the_same_content_does_not(tmp_path, capfd, monkeypatch):
     for name in ("plant.fmu", "other.fmu"):
         shutil.copyfile(build_fmu(2), tmp_path / name)
     (tmp_path / "experiment.yaml").write_text(EXPERIMENT)
     (tmp_path / "sweep.yaml").write_text("base: experiment.yaml\nvariants: [{loops.0.plant.fmu: plant.fmu}, "
                                          "{loops.0.plant.fmu: other.fmu}]\n")
-    first = sweep(tmp_path)
+    first = sweep(tmp_path, capfd, monkeypatch)
     assert "2 run, 0 skipped, 0 failed in" in first.stdout, first.stdout
     v0, v1 = sorted(d.name for d in (tmp_path / "out").glob("v*"))
     stamps = {p: p.stat().st_mtime_ns for p in (tmp_path / "out").glob("v*/*.json")}
 
     shutil.copyfile(tmp_path / "other.fmu", tmp_path / "plant.fmu")  # a new file, the same bytes
-    same = sweep(tmp_path)
+    same = sweep(tmp_path, capfd, monkeypatch)
     assert "0 run, 2 skipped, 0 failed in" in same.stdout and "again" not in same.stdout + same.stderr, same.stdout
     assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
 
     with zipfile.ZipFile(tmp_path / "plant.fmu", "a") as z:  # another build of it: other bytes
         z.writestr("documentation/build.txt", "rebuilt")
-    changed = sweep(tmp_path)
+    changed = sweep(tmp_path, capfd, monkeypatch)
     assert "1 run, 1 skipped, 0 failed, 1 run again as changed since completed in" in changed.stdout, changed.stdout
     assert f"  {v0}: run again: FMU plant.fmu changed" in changed.stdout, changed.stdout
     assert "cosim: 1 completed variant run again: FMU plant.fmu changed" in changed.stderr, changed.stderr

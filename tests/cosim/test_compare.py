@@ -119,9 +119,12 @@ def test_cli_bad_run_dir_is_one_line_exit_2_and_writes_nothing(runs, tmp_path):
         paper_report([], tmp_path / "out")
 
 
-def test_cli_prints_the_tables_and_the_files(runs, tmp_path):
-    res = cli("report", *map(str, runs), cwd=tmp_path)
-    assert res.returncode == 0, res.stderr
-    assert "| single_hop (fixed) | completed | 3 |" in res.stdout
-    assert str(Path("paper_report") / "tables.md") in res.stdout
+def test_cli_prints_the_tables_and_the_files(runs, tmp_path, capsys, monkeypatch):
+    from cosim.cli import main
+
+    monkeypatch.chdir(tmp_path)  # in this process, where the subprocess ran: ./paper_report
+    assert main(["report", *map(str, runs)]) == 0
+    stdout = capsys.readouterr().out
+    assert "| single_hop (fixed) | completed | 3 |" in stdout
+    assert str(Path("paper_report") / "tables.md") in stdout
     assert (tmp_path / "paper_report" / "runs.csv").is_file()

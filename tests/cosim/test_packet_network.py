@@ -76,13 +76,15 @@ def test_network_study_shows_the_maxweight_saturation_at_six_slots():
     assert above["delay_mean"] > 10 * below["delay_mean"]  # beyond 6 × 1.344 ms per T the queues grow
 
 
-def test_cosim_network_cli_prints_one_row_per_period(tmp_path):
+def test_cosim_network_cli_prints_one_row_per_period(tmp_path, capsys):
+    from cosim.cli import main
+
     from .test_run import cli
 
-    res = cli("network", str(ROOT / "experiments" / "single_hop.yaml"), "--set", "network.mac=maxweight",
-              "--periods", "0.02,0.01", "--duration", "2", "--json", cwd=tmp_path)
-    assert res.returncode == 0, res.stderr
-    rows = json.loads(res.stdout)
+    # the rows through cosim.cli.main in this process; the refusal (exit 2, stderr) in a subprocess
+    assert main(["network", str(ROOT / "experiments" / "single_hop.yaml"), "--set", "network.mac=maxweight",
+                 "--periods", "0.02,0.01", "--duration", "2", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
     assert [r["period"] for r in rows] == [0.02, 0.01]
     assert rows[1]["utilization"] == pytest.approx(2 * rows[0]["utilization"])
     bad = cli("network", str(ROOT / "experiments" / "single_hop.yaml"), "--periods", "0.01,fast", cwd=tmp_path)

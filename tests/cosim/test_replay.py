@@ -11,6 +11,7 @@ import jsonschema
 import pytest
 from mcap.reader import make_reader
 
+from cosim.cli import main
 from cosim.scenario.loading import load_experiment, parse_experiment
 from cosim.output.plots import PLOTS
 from cosim.output.replay import replay
@@ -66,8 +67,7 @@ def test_cli_replay_of_a_failed_run_and_of_overrides(tmp_path):
     res = cli("run", ROOT / "experiments" / "single_hop_fixed.yaml", "--duration", 3, "--seed", 7, "-q",
               "--set", "loops.0.plant.parameters={fault_time: 2.0, fault_kind: 2}", "--out", tmp_path / "run", cwd=tmp_path)
     assert res.returncode == 1 and "Traceback" not in res.stderr
-    res = cli("replay", tmp_path / "run" / "trace.mcap", cwd=tmp_path)
-    assert res.returncode == 0, res.stderr
+    assert main(["replay", str(tmp_path / "run" / "trace.mcap")]) == 0  # in this process: its files are asserted
     out = tmp_path / "run-replay"  # the default: beside the run's directory
     assert (out / "report.json").read_bytes() == (tmp_path / "run" / "report.json").read_bytes()
     report = json.loads((out / "report.json").read_text())
@@ -92,8 +92,7 @@ def test_interrupted_run_trace_is_readable_and_replays_to_its_report(tmp_path):
     assert run["status"] == "interrupted" and 0 < run["simulated"] < 100000
     n = decoded_messages(tmp_path / "run" / "trace.mcap")
     assert n["/loops/loop1"] == run["loops"][0]["samples"] > 0 and n["/run/status"] == n["/network/stats"] == 1
-    res = cli("replay", tmp_path / "run" / "trace.mcap", "--out", tmp_path / "replay", cwd=tmp_path)
-    assert res.returncode == 0, res.stderr
+    assert main(["replay", str(tmp_path / "run" / "trace.mcap"), "--out", str(tmp_path / "replay")]) == 0  # in this process
     assert (tmp_path / "replay" / "report.json").read_bytes() == (tmp_path / "run" / "report.json").read_bytes()
 
 

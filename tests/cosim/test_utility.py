@@ -319,17 +319,16 @@ def test_closed_loop_is_ipesh_controller_and_zoh_plant():
         np.testing.assert_allclose(loop.phi(T), expected, rtol=0, atol=1e-13)
 
 
-def test_cosim_utility_cli_emits_the_table_as_json(tmp_path):
+def test_cosim_utility_cli_emits_the_table_as_json(tmp_path, capsys, monkeypatch):
     import json
-    import subprocess
-    import sys
     from pathlib import Path
 
+    from cosim.cli import main
+
     root = Path(__file__).resolve().parents[2]
-    res = subprocess.run([sys.executable, "-m", "cosim.cli", "utility", str(root / "experiments" / "single_hop.yaml"),
-                          "--periods", "0.0125,0.05", "--json"], cwd=tmp_path, capture_output=True, text=True, timeout=300)
-    assert res.returncode == 0, res.stderr
-    table = json.loads(res.stdout)
+    monkeypatch.chdir(tmp_path)  # its plot, utility.png, is written in the working directory
+    assert main(["utility", str(root / "experiments" / "single_hop.yaml"), "--periods", "0.0125,0.05", "--json"]) == 0
+    table = json.loads(capsys.readouterr().out)
     assert list(table) == ["loop1", "loop2", "loop3"]
     rows = table["loop2"]
     assert [r["period"] for r in rows] == [0.0125, 0.05] and rows[0]["rate"] == 2080 / 0.0125

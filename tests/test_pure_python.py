@@ -43,12 +43,10 @@ def test_compiled_and_python_kernels_give_the_same_results(tmp_path):
     """The paper's grid over DCF with its middle relay down and up again (the faults' paths),
     20 s: report.json and every trace message the same on both kernels."""
     events = "network.events=[{at: 6, down: n6}, {at: 12, up: n6}, {at: 14, until: 16, loss: {model: bernoulli, p: 0.5}}]"
-    from cosim.cli import main
-
-    args = ["run", str(ROOT / "experiments" / "paper" / "grid_optimal.yaml"), "-q", "--set", "duration=20", "--set", events]
-    assert main(args + ["--out", str(tmp_path / "compiled")]) == 0  # this process's kernel: the compiled one
-    subprocess.run([sys.executable, "-m", "cosim.cli", *args, "--out", str(tmp_path / "python")], env=PURE, check=True,
-                   cwd=ROOT)
+    cmd = [sys.executable, "-m", "cosim.cli", "run", str(ROOT / "experiments" / "paper" / "grid_optimal.yaml"), "-q",
+           "--set", "duration=20", "--set", events]
+    for name, env in (("compiled", os.environ), ("python", PURE)):
+        subprocess.run(cmd + ["--out", str(tmp_path / name)], env=env, check=True, cwd=ROOT)
     a, b = tmp_path / "compiled", tmp_path / "python"
     assert (a / "report.json").read_bytes() == (b / "report.json").read_bytes()
     assert json.loads((a / "report.json").read_text())["events"]

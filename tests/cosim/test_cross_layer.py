@@ -113,8 +113,9 @@ def test_the_single_hop_finds_the_knee_from_any_start(mac):
             print(f"{mac} {name} {lp.name}: loss {loss(lp):.4f}")
             assert loss(lp) <= (0.02 if name == "cold from 5 ms" else 0.01), (name, lp.name, loss(lp))
             # found in seconds, from starts 2.5-10x away: settled (within ±5 % of where it
-            # ends, and staying) by 30 s (measured over 180 s, seed 1: max-weight
-            # 5.6-9.0 s, DCF 4.0-20.6 s; seeds 2 and 3 on DCF: 14 of 15 runs, one at 90.8 s)
+            # ends, and staying) by 30 s (seed 1: max-weight over 60 s 4.4-19.0 s, the
+            # "model x 4" start last; DCF over 180 s 4.0-20.6 s; seeds 2 and 3 on DCF: 14 of
+            # 15 runs, one at 90.8 s)
             t, T = np.array(lp.history.column("t")), np.array(lp.history.column("T"))
             late = T[t >= 10] / final(lp) - 1
             after = T[t >= 30] / final(lp) - 1

@@ -43,7 +43,7 @@ def _run(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     try:
         report = run_experiment(experiment, out, source_text=text, progress=not args.quiet, network_from=args.network_from,
-                                live=live)
+                                live=live, plots=not args.no_plots)
     except KeyboardInterrupt:
         print(f"cosim: interrupted; partial trace and report in {out}/", file=sys.stderr)
         return 130
@@ -255,7 +255,7 @@ def _sweep(args: argparse.Namespace) -> int:
 
     start = time.perf_counter()
     result = run_sweep(args.sweep, out=args.out, workers=args.workers, scheduler=args.scheduler, progress=not args.quiet,
-                       force=args.force)
+                       force=args.force, plots=not args.no_plots)
     done = sum(not r.get("skipped") and r["status"] == "completed" for r in result.records)
     skipped = sum(bool(r.get("skipped")) for r in result.records)
     again = [r for r in result.records if r.get("again")]
@@ -323,6 +323,8 @@ def parser() -> argparse.ArgumentParser:
                      "exceeds the limits (24 h, 16 GB, 100 GB; cosim.scenario.budget)")
     run.add_argument("--network-from", metavar="TRACE", help="replace the network by the per-packet delays and losses "
                      "recorded in TRACE (trace.level=packets), matched by flow and sequence number")
+    run.add_argument("--no-plots", action="store_true", help="no figures (trace, report.json and report.md only): "
+                     "for scripts and sweeps, a second or more less per run")
     run.add_argument("--live", action="store_true", help="publish the trace while simulating on a Foxglove WebSocket (127.0.0.1)")
     run.add_argument("--port", type=int, default=8765, help="with --live: WebSocket port on 127.0.0.1 (default 8765)")
     run.set_defaults(func=_run)
@@ -369,6 +371,7 @@ def parser() -> argparse.ArgumentParser:
     swp.add_argument("--out", help="output directory (default sweeps/<name>); a rerun skips the variants done")
     swp.add_argument("-q", "--quiet", action="store_true", help="no progress, no summary")
     swp.add_argument("--force", action="store_true", help="run variants even if their resource estimate is over the limits")
+    swp.add_argument("--no-plots", action="store_true", help="no figures per variant (the sweep's table and sweep.png still)")
     swp.set_defaults(func=_sweep)
 
     sch = sub.add_parser("schema", help="the experiment file's JSON Schema (as schema/experiment.json), for editors and validators")

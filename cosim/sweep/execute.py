@@ -55,7 +55,7 @@ def _run_variant(task: dict[str, Any]) -> dict[str, Any]:
         _clear_variant_dir(out)
         experiment, _ = load_experiment(task["base"], task["overrides"], force=task.get("force", False))
         report = run_experiment(experiment, out, source_text=Path(task["base"]).read_text(encoding="utf-8"),
-                                progress=False)
+                                progress=False, plots=task.get("plots", True))
         status, error = report["status"], report["error"]
     except KeyboardInterrupt:
         status, error = "interrupted", "interrupted by the user"
@@ -184,8 +184,9 @@ def _done(out: Path, variant: Variant, key: dict[str, Any]) -> tuple[dict[str, A
 
 
 def run_sweep(path: str | Path, out: str | Path | None = None, workers: int | None = None, scheduler: str | None = None,
-              progress: bool = True, force: bool = False) -> SweepResult:
-    """Run every variant not already done, then write the table and the plot.
+              progress: bool = True, force: bool = False, plots: bool = True) -> SweepResult:
+    """Run every variant not already done, then write the table and the plot (``plots``:
+    each variant's figures too).
 
     ``scheduler``: the address of a Dask ``distributed`` scheduler (e.g.
     ``tcp://127.0.0.1:8786``) instead of a local pool of ``workers`` processes.
@@ -205,7 +206,7 @@ def run_sweep(path: str | Path, out: str | Path | None = None, workers: int | No
     except ValueError:  # not the main thread: leave signals alone
         previous = None
     try:
-        return _sweep(sweep, out, workers, client, progress, force)
+        return _sweep(sweep, out, workers, client, progress, force, plots)
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
@@ -261,7 +262,8 @@ def _process() -> tuple[str, int]:
     return socket.gethostname(), os.getpid()
 
 
-def _sweep(sweep: Sweep, out: Path, workers: int | None, client, progress: bool, force: bool = False) -> SweepResult:
+def _sweep(sweep: Sweep, out: Path, workers: int | None, client, progress: bool, force: bool = False,
+           plots: bool = True) -> SweepResult:
     out.mkdir(parents=True, exist_ok=True)
     out = out.resolve()
 
@@ -280,7 +282,7 @@ def _sweep(sweep: Sweep, out: Path, workers: int | None, client, progress: bool,
         record = {"index": v.index, "name": v.name, "swept": v.swept, "overrides": v.overrides, "experiment": v.experiment,
                   **key}
         tasks.append({"base": str(sweep.base), "overrides": v.overrides, "dir": str(out / v.name), "record": record,
-                      "force": force})
+                      "force": force, "plots": plots})
 
     log = _Progress(len(sweep.variants), len(records), progress)
     for why in dict.fromkeys(again.values()):

@@ -242,3 +242,11 @@ def test_the_long_run_notice_is_for_runs_over_about_a_minute():
     assert budget.estimate(short).wall_time < budget.LONG_RUN < budget.estimate(long).wall_time
     assert budget.long_run_notice(budget.estimate(short)) is None
     assert "Ctrl-C stops it" in budget.long_run_notice(budget.estimate(long))
+
+
+def test_no_plots_writes_the_trace_and_the_report_and_no_figure(tmp_path):
+    out = tmp_path / "run"
+    assert main(["run", str(ROOT / "experiments" / "single_hop.yaml"), "--duration", "1", "--out", str(out), "-q",
+                 "--no-plots"]) == 0
+    assert (out / "report.json").is_file() and (out / "report.md").is_file() and (out / "trace.mcap").is_file()
+    assert not list(out.glob("*.png"))

@@ -56,6 +56,14 @@ def lti_fixed(tmp_path_factory) -> tuple[Path, dict]:
     return path, lti_start_values([[0.0]], [[1.0]], [[0.3413]], [[0.0]])
 
 
+def single_hop_with(path: Path, params: dict, *overrides: str):
+    """The bundled single hop (adaptive) with the fixed-step LTI FMU as loop 1's plant."""
+    exp, _ = load_experiment(ROOT / "experiments" / "single_hop.yaml",
+                             [f"loops.0.plant.fmu={path}", "loops.0.plant.input=u[1]", "loops.0.plant.output=y[1]",
+                              *overrides] + [f"loops.0.plant.parameters.{k}={v}" for k, v in params.items()])
+    return exp
+
+
 def lti_experiment(path: Path, params: dict, sampling: str, interface: str = "auto"):
     text = f"""
 name: lti_fixed
@@ -131,9 +139,7 @@ def test_a_fixed_step_cs_only_fmu_gets_its_period_rounded(lti_fixed, tmp_path, c
     entry = report["models"]["joint"]
     assert entry["plant"]["interface"] == "CS" and entry["notes"] == [lines[0].removeprefix("cosim: warning: ")]
 
-    exp, _ = load_experiment(ROOT / "experiments" / "single_hop.yaml",
-                             [f"loops.0.plant.fmu={path}", "loops.0.plant.input=u[1]", "loops.0.plant.output=y[1]",
-                              'loops.0.plant.states=["x[1]"]'] + [f"loops.0.plant.parameters.{k}={v}" for k, v in params.items()])
+    exp = single_hop_with(path, params, 'loops.0.plant.states=["x[1]"]')
     msg = one_line_error(lambda: resolve_loop(exp.loops[0], "loops.0"))
     assert msg.startswith("loops.0.sampling.policy: lti_fixed.fmu declares canHandleVariableCommunicationStepSize=false")
     assert "use sampling.policy: fixed" in msg
@@ -162,9 +168,7 @@ def test_the_interface_field_is_named_when_it_cannot_hold(lti_fixed):
     msg = one_line_error(lambda: resolve_loop(exp.loops[0], "loops.0"))
     assert msg.startswith("loops.0.plant.interface: lti_fixed.fmu has no model exchange interface")
 
-    exp, _ = load_experiment(ROOT / "experiments" / "single_hop.yaml",
-                             [f"loops.0.plant.fmu={path}", "loops.0.plant.input=u[1]", "loops.0.plant.output=y[1]",
-                              "loops.0.plant.interface=cs"] + [f"loops.0.plant.parameters.{k}={v}" for k, v in params.items()])
+    exp = single_hop_with(path, params, "loops.0.plant.interface=cs")
     msg = one_line_error(lambda: resolve_loop(exp.loops[0], "loops.0"))
     assert msg.startswith("loops.0.plant.interface: lti_fixed.fmu declares canHandleVariableCommunicationStepSize=false")
     assert "sampling.policy adaptive" in msg

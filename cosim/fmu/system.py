@@ -86,6 +86,7 @@ class System:
     connections: tuple[Connection, ...]
     substep: float | None = None
     notes: tuple[str, ...] = field(default=())
+    descriptions: dict[str, Any] = field(default_factory=dict, compare=False)  # each component's, read once
 
 
 # ---------------------------------------------------------------- reading
@@ -249,8 +250,10 @@ def _cache_root() -> Path:
 def _source(root_dir: Path, ssd_dir: Path, source: str, archive: bool, where: str, name: str, cname: str) -> Path:
     if not source:
         raise FMUError(f"{where}: {name}: component {cname!r} has no source")
-    if source.startswith("file:"):
-        source = source[5:].lstrip("/") if source.startswith("file:///") is False else source[7:]
+    if source.startswith("file:"):  # a URI: file:///abs/x.fmu, file:resources/x.fmu
+        from urllib.parse import unquote, urlparse
+
+        source = unquote(urlparse(source).path)
     p = (ssd_dir / source).resolve() if not Path(source).is_absolute() else Path(source)
     if archive and root_dir.resolve() not in p.parents:
         raise FMUError(f"{where}: {name}: component {cname!r} names {source!r}, outside the archive; an SSP's FMUs "
@@ -353,7 +356,8 @@ def _check(system: System, where: str) -> None:
     from cosim.fmu.description import read_fmu
 
     name = system.source.name
-    mds = {c: read_fmu(comp.path, f"{where} ({name}: {c})") for c, comp in system.components.items()}
+    mds = system.descriptions
+    mds.update({c: read_fmu(comp.path, f"{where} ({name}: {c})") for c, comp in system.components.items()})
     variables = {c: {v.name: v for v in md.modelVariables} for c, md in mds.items()}
     for c, comp in system.components.items():
         for conn in comp.connectors.values():
@@ -448,10 +452,7 @@ def _feeds_through(md, input_name: str, output_name: str) -> bool:
 
 
 def stepping_order(system: System, where: str, through=None) -> list[list[str]]:
-    from cosim.fmu.description import read_fmu
-
-    mds = {c: read_fmu(comp.path, f"{where} ({system.source.name}: {c})") for c, comp in system.components.items()}
-    return _order(system, mds, where, through)
+    return _order(system, system.descriptions, where, through)
 
 
 # ---------------------------------------------------------------- the system as one FMU
@@ -463,9 +464,10 @@ def describe_ssp(path: str | Path, where: str):
     stay inputs; a connected input is the system's, not the user's)."""
     from fmpy.model_description import CoSimulation, ModelDescription, ModelVariable
 
-    from cosim.fmu.description import read_fmu
-
     system = read_system(path, where)
+    hit = _DESCRIBED.get(id(system))
+    if hit is not None and hit[0] is system:
+        return hit[1]
     md = ModelDescription()
     md.fmiVersion = "2.0"
     md.modelName = system.name
@@ -494,13 +496,17 @@ def describe_ssp(path: str | Path, where: str):
         add(c.name, causality, c.type or "Real", 0.0 if causality == "input" else None,
             f"the system's {c.kind}", c.unit)
     for cname, comp in system.components.items():
-        for v in read_fmu(comp.path, f"{where} ({system.source.name}: {cname})").modelVariables:
+        for v in system.descriptions[cname].modelVariables:
             causality = v.causality
             if causality == "input" and (cname, v.name) in fed:
                 causality = "local"
             start = comp.parameters.get(v.name, v.start)
             add(f"{cname}.{v.name}", causality, v.type, start, v.description, getattr(v, "unit", None))
+    _DESCRIBED[id(system)] = (system, md)
     return md
+
+
+_DESCRIBED: dict[int, tuple] = {}  # the description of each system read (read_system caches those)
 
 
 class SystemModel:
@@ -572,9 +578,7 @@ class SystemModel:
                 values = dict(comp.parameters)
                 values.update({k.split(".", 1)[1]: v for k, v in start_values.items() if k.split(".", 1)[0] == c})
                 if not comp_out[c]:  # an FMU nothing reads still steps: read its first output
-                    from cosim.fmu.description import read_fmu
-
-                    outs = [v.name for v in read_fmu(comp.path, where).modelVariables if v.causality == "output"
+                    outs = [v.name for v in system.descriptions[c].modelVariables if v.causality == "output"
                             and v.type in ("Real", "Float64")]
                     comp_out[c] = outs[:1]
                 self.models[c] = FMUModel(comp.path, comp_in[c], comp_out[c], values, label=f"{self.label}.{c}",
@@ -612,7 +616,6 @@ class SystemModel:
             raise
         self.u = (ctypes.c_double * max(1, len(self.input_names)))()
         self.y = (ctypes.c_double * max(1, len(self.output_names)))()
-        self._held = [0.0] * len(self.input_names)  # system inputs no loop signal drives: their start
         for j, targets in enumerate(self._targets):
             if targets:
                 comp, var, f, o = targets[0]
@@ -625,9 +628,7 @@ class SystemModel:
         """Whether component c's output moves with its input within a step, measured at the
         start where its ModelStructure says it may (a generic LTI FMU declares every output
         dependent on every input, its D = 0 or not)."""
-        from cosim.fmu.description import read_fmu
-
-        if not _feeds_through(read_fmu(self.system.components[c].path), input_name, output_name):
+        if not _feeds_through(self.system.descriptions[c], input_name, output_name):
             return False
         m = self.models[c]
         i, j = self._comp_in[c].index(input_name), self._comp_out[c].index(output_name)
@@ -743,8 +744,7 @@ def write_ssd(components: dict[str, dict], connections: list, name: str, substep
     the same file; a changed FMU file, a new one), sources absolute."""
     from lxml import etree
 
-    E = lambda ns, tag, **a: etree.Element(f"{{{NS[ns]}}}{tag}", {k: str(v) for k, v in a.items()}, nsmap=NS)  # noqa
-    root = E("ssd", "SystemStructureDescription", name=name, version="1.0")
+    root = etree.Element(f"{{{NS['ssd']}}}SystemStructureDescription", name=name, version="1.0", nsmap=NS)
     system = etree.SubElement(root, f"{{{NS['ssd']}}}System", name=name)
     elements = etree.SubElement(system, f"{{{NS['ssd']}}}Elements")
     stamps = []
